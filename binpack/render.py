@@ -586,6 +586,22 @@ def render_png(
     return _save(ax.figure, path, dpi)
 
 
+def render_rgb(
+    container: Sequence[int],
+    placements: Iterable[Sequence[int]],
+    *,
+    dpi: int = 100,
+    figsize: tuple[float, float] = (4.0, 4.0),
+    **kw,
+) -> np.ndarray:
+    """Render one packing to an (H, W, 3) uint8 array (gymnasium's ``rgb_array``)."""
+    ax = draw_packing(container, placements, ax=_new_axes(figsize), **kw)
+    fig = ax.figure
+    fig.set_dpi(dpi)
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+
+
 def default_steps(n: int, k: int = 5) -> list[int]:
     """About ``k`` evenly spaced 1-based steps in ``1..n``, including 1 and ``n``."""
     if n <= 0:

@@ -26,3 +26,8 @@ __all__ = [
     "make_item_source",
     "oriented_sizes",
 ]
+
+from binpack.envs.gym_wrapper import ENV_ID, PackingGymEnv, register_envs  # noqa: E402
+
+register_envs()
+__all__ += ["ENV_ID", "PackingGymEnv", "register_envs"]

@@ -78,27 +78,21 @@ def order_pieces(pieces: np.ndarray, order: str, rng: np.random.Generator) -> np
 
 
 def _stacking_order(pieces: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    size_x = int((pieces[:, 0] + pieces[:, 3]).max())
-    size_y = int((pieces[:, 1] + pieces[:, 4]).max())
-    height = np.zeros((size_x, size_y), dtype=np.int64)
-    remaining = list(range(len(pieces)))
+    x, y, z, lx, ly, lz = pieces.T
+    overlap_x = (x[:, None] < (x + lx)[None, :]) & (x[None, :] < (x + lx)[:, None])
+    overlap_y = (y[:, None] < (y + ly)[None, :]) & (y[None, :] < (y + ly)[:, None])
+    # below[i, j]: piece j lies directly under piece i (its top touches i's bottom)
+    below = overlap_x & overlap_y & ((z + lz)[None, :] == z[:, None])
+    waiting = below.sum(1)
+    emitted = np.zeros(len(pieces), dtype=bool)
     order = []
-    while remaining:
-        ready = [
-            i
-            for i in remaining
-            if (height[_footprint(pieces[i])] == pieces[i, 2]).all()
-        ]
-        pick = ready[int(rng.integers(len(ready)))]
-        height[_footprint(pieces[pick])] = pieces[pick, 2] + pieces[pick, 5]
-        remaining.remove(pick)
+    for _ in range(len(pieces)):
+        ready = np.flatnonzero((waiting == 0) & ~emitted)
+        pick = int(ready[rng.integers(len(ready))])
+        emitted[pick] = True
+        waiting -= below[:, pick]
         order.append(pick)
     return np.asarray(order, dtype=np.int64)
-
-
-def _footprint(piece: np.ndarray) -> tuple[slice, slice]:
-    x, y, _, lx, ly, _ = (int(v) for v in piece)
-    return slice(x, x + lx), slice(y, y + ly)
 
 
 def cut_sequence(

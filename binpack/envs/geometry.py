@@ -236,7 +236,7 @@ class FeasibilityKernel:
             if weight is None or weight_map is None:
                 raise ValueError("load_order needs the item weight and the weight map")
             lightest = select(self._support_min_weight(flat, weight_map, Wp, P), footprint)
-            mask &= lightest >= per_orientation(weight, lightest.dtype)
+            mask &= lightest >= per_orientation(weight.view(n, 1).expand(n, num_orient), lightest.dtype)
         return mask, z
 
     @staticmethod

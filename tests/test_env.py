@@ -1,0 +1,189 @@
+"""The batched PackingEnv under TorchRL: specs, resets, collectors, errors, gymnasium."""
+
+import itertools
+import warnings
+
+import gymnasium as gym
+import pytest
+import torch
+from gymnasium.utils.env_checker import check_env
+from torchrl.collectors import Collector
+from torchrl.envs.utils import check_env_specs, step_mdp
+
+from binpack.envs import ENV_ID, PackingEnv
+
+
+@pytest.mark.parametrize(
+    "action_mode, support, orientations",
+    list(itertools.product(["grid", "candidates"], ["none", "full", "zhao", "com"], [1, 2, 6])),
+)
+def test_specs_hold_for_every_option(action_mode, support, orientations):
+    env = PackingEnv(
+        batch_size=3,
+        items="cut2",
+        orientations=orientations,
+        support=support,
+        action_mode=action_mode,
+        num_candidates=12,
+        seed=1,
+    )
+    check_env_specs(env, seed=0)
+
+
+@pytest.mark.parametrize("options", [{"lookahead": 3}, {"weights": "random", "load_order": True}, {"container": (6, 4, 8)}])
+def test_specs_hold_with_lookahead_weights_and_odd_containers(options):
+    env = PackingEnv(batch_size=2, items="rs", item_options={"sides": (1, 2, 3)}, **options)
+    check_env_specs(env, seed=0)
+
+
+def test_reset_shapes_and_keys():
+    env = PackingEnv(batch_size=5, container=(10, 8, 6), orientations=2, support="zhao", lookahead=2,
+                     item_options={"sides": (2, 3, 4)})
+    td = env.reset()
+    assert td["height_map"].shape == (5, 10, 8) and (td["height_map"] == 0).all()
+    assert td["state"].shape == (5, 7, 10, 8)
+    assert td["action_mask"].shape == (5, 2 * 10 * 8)
+    assert td["items"].shape == (5, 2, 3) and torch.equal(td["items"][:, 0], td["item"])
+    assert torch.allclose(td["state"][:, 1, 0, 0], td["item"][:, 0] / 10)
+    assert not td["done"].any()
+    assert (td["placement"] == -1).all()
+
+
+def test_sequence_index_gives_the_same_episode_whatever_the_batch():
+    sequences = [[[2, 2, 2]] * (i + 1) for i in range(9)]
+    small = PackingEnv(batch_size=2, items=sequences, orientations=1, support="none")
+    large = PackingEnv(batch_size=7, items=sequences, orientations=1, support="none")
+    for env in (small, large):
+        td = env.reset()
+        for slot, index in enumerate(td["sequence_index"].tolist()):
+            assert env.current_sequence(slot) == sequences[index % 9]
+    first = []
+    for batch in (1, 3):
+        env = PackingEnv(batch_size=batch, items="rs", seed=4)
+        env.reset()
+        first.append(env.current_sequence(0))
+    assert first[0] == first[1]
+
+
+def test_infeasible_action_ends_the_episode_and_leaves_the_state():
+    env = PackingEnv(items=[[[5, 5, 5], [5, 5, 5]]], container=(5, 5, 10), orientations=1, support="full")
+    td = env.reset()
+    td["action"] = torch.tensor([1])  # x=0, y=1: the 5x5 footprint sticks out
+    out = env.step(td)["next"]
+    assert out["done"].item() and out["reward"].item() == 0.0
+    assert (out["placement"] == -1).all() and (out["height_map"] == 0).all()
+    assert out["action_mask"].all(), "an ended episode must not emit an all-False mask"
+    out["action"] = torch.tensor([0])
+    again = env.step(out)["next"]
+    assert again["done"].item() and again["reward"].item() == 0.0 and again["num_items"].item() == 0
+
+
+def test_episode_ends_when_the_item_fits_nowhere_or_the_sequence_runs_out():
+    env = PackingEnv(items=[[[4, 4, 3], [4, 4, 3], [1, 1, 1]], [[1, 1, 1]]], container=(4, 4, 4), orientations=1,
+                     support="full", batch_size=2)
+    td = env.reset()
+    td["action"] = torch.tensor([0, 0])
+    td = step_mdp(env.step(td))
+    assert td["done"].tolist() == [[True], [True]]  # 4x4x3 cannot go on top; sequence 1 ran out
+    assert td["num_items"].tolist() == [1, 1]
+    assert td["utilization"].tolist() == pytest.approx([48 / 64, 1 / 64])
+
+
+def test_partial_reset_only_touches_the_flagged_envs():
+    env = PackingEnv(batch_size=3, items="rs", seed=0)
+    td = env.reset()
+    td = step_mdp(env.step(env.rand_action(td)))
+    before = td["height_map"].clone()
+    td["_reset"] = torch.tensor([[False], [True], [False]])
+    td = env.reset(td)
+    assert torch.equal(td["height_map"][[0, 2]], before[[0, 2]])
+    assert (td["height_map"][1] == 0).all()
+    assert td["sequence_index"].tolist() == [0, 3, 2]
+
+
+def test_rand_action_never_picks_a_masked_action():
+    env = PackingEnv(batch_size=64, items="rs", orientations=6, support="zhao", seed=0)
+    td = env.reset()
+    for _ in range(30):
+        td = env.rand_action(td)
+        assert td["action_mask"].gather(1, td["action"].view(-1, 1)).all()
+        td = step_mdp(env.step(td))
+        if td["done"].any():
+            td["_reset"] = td["done"].clone()
+            td = env.reset(td)
+
+
+def test_collector_with_auto_reset_collects_feasible_transitions():
+    env = PackingEnv(batch_size=8, items="cut1", orientations=2, support="zhao", seed=0)
+    collector = Collector(env, policy=env.rand_action, frames_per_batch=8 * 20, total_frames=8 * 60)
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 3
+    data = torch.cat([b.reshape(-1) for b in batches])
+    assert (data["next", "reward"] > 0).all(), "a feasible action always earns its volume"
+    ended = data["next", "done"].squeeze(-1)
+    assert ended.any()
+    assert (data["next", "utilization"][ended] > 0).all()
+
+
+def test_placed_boxes_match_the_placements():
+    env = PackingEnv(batch_size=2, items="cut2", orientations=6, support="com", seed=0)
+    td = env.reset()
+    history = [[], []]
+    for _ in range(5):
+        td = env.step(env.rand_action(td))
+        for slot in range(2):
+            if td["next", "placement"][slot, 0] >= 0:
+                history[slot].append(td["next", "placement"][slot].tolist())
+        td = step_mdp(td)
+    assert [env.placed_boxes(i) for i in range(2)] == history
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"container": (10, 0, 10)}, "positive ints"),
+        ({"container": (10, 10)}, "three positive ints"),
+        ({"orientations": 3}, "orientations"),
+        ({"support": "glue"}, "unknown support"),
+        ({"action_mode": "pixels"}, "unknown action_mode"),
+        ({"lookahead": 0}, "lookahead"),
+        ({"num_candidates": 0}, "num_candidates"),
+        ({"items": [[[11, 2, 2]]], "orientations": 1}, "does not fit"),
+        ({"items": [[[2, 2, 2]]], "container": (4, 4, 1)}, "does not fit"),
+        ({"items": [[[2, -1, 2]]]}, "positive integers"),
+        ({"items": []}, "no sequences"),
+        ({"load_order": True}, "needs item weights"),
+        ({"support_params": {"zhao": 1}}, "unknown support_params"),
+        ({"support_params": {"com_min_fraction": 2.0}}, "com_min_fraction"),
+        ({"weights": "heavy"}, "unknown weights"),
+        ({"item_options": {"sides": (2, 11)}}, "does not fit"),
+    ],
+)
+def test_bad_options_fail_with_a_clear_message(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        PackingEnv(**kwargs)
+
+
+def test_item_fitting_only_when_rotated_is_accepted():
+    env = PackingEnv(items=[[[2, 2, 6]]], container=(6, 6, 4), orientations=6, support="full")
+    assert env.reset()["action_mask"].any()
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"items": "cut2", "orientations": 2, "support": "zhao",
+                                         "action_mode": "candidates", "num_candidates": 8, "lookahead": 2}])
+def test_gymnasium_registration_passes_the_checker(kwargs):
+    env = gym.make(ENV_ID, **kwargs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        check_env(env.unwrapped)
+    observation, info = env.reset(seed=0)
+    assert observation["action_mask"].dtype.name == "int8"
+    total = 0.0
+    for _ in range(200):
+        action = int(observation["action_mask"].argmax())
+        observation, reward, terminated, truncated, info = env.step(action)
+        total += reward
+        if terminated:
+            break
+    assert terminated and total == pytest.approx(info["utilization"], abs=1e-6)
