@@ -137,6 +137,7 @@ def save_sequences(
                 arrays["container"] = np.asarray(container, dtype=np.int32)
             with open(temporary, "wb") as stream:
                 np.savez_compressed(stream, **arrays)
+        os.chmod(temporary, 0o644)
         os.replace(temporary, path)
     finally:
         if os.path.exists(temporary):

@@ -1,0 +1,37 @@
+# Two commands do everything on a fresh machine: `make demo` and `make test`.
+PYTHON ?= python3
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+
+.PHONY: install test demo bench bench-env bench-physics bench-agent clean
+
+install: $(STAMP)
+
+# torch==2.13.0 first: the exact pin takes the CPU wheel on disk (a looser one downloads CUDA).
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet torch==2.13.0
+	$(PY) -m pip install --quiet -e ".[dev,physics]"
+	touch $(STAMP)
+
+test: install
+	$(PY) -m pytest -n 2 --dist loadgroup
+
+demo: install
+	$(PY) -m binpack.evaluate policy=best_fit env=rs eval.num_sequences=200 eval.out=outputs/demo
+
+bench: bench-env bench-physics bench-agent
+
+bench-env: install
+	$(PY) benchmarks/bench_env.py --out benchmarks/results/env.json
+
+bench-physics: install
+	$(PY) benchmarks/bench_physics.py --out benchmarks/results/physics.json
+
+bench-agent: install
+	$(PY) benchmarks/bench_agent.py --out benchmarks/results/agent.json
+
+clean:
+	rm -rf $(VENV) outputs multirun .pytest_cache .hypothesis

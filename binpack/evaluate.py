@@ -1,0 +1,379 @@
+"""The one evaluation path every policy goes through (heuristic or learned).
+
+``python -m binpack.evaluate policy=<heuristic name | checkpoint.pt> env=<rs|cut1|cut2>
+[env.orientations=2 env.support=zhao ...] [data.path=<sequence file>] [eval.num_sequences=2000]
+[eval.out=<folder>]`` plays the first ``num_sequences`` sequences of the file (in file order),
+batched, with the policy's deterministic action, and writes to ``eval.out``:
+
+* ``summary.json``: ``policy``, ``env``, ``num_sequences``, ``utilization_mean``/``_std``,
+  ``items_mean``, ``items_per_s`` (batched throughput), ``decision_ms_p50``/``_p99`` (single
+  decisions at batch 1 on one CPU thread), ``wall_s``, and more;
+* ``placements.jsonl``: per sequence ``{"index", "items", "placements", "utilization"}``;
+* ``table.md``: the summary as a markdown table.
+
+Files are written to temporary names and renamed, the summary last, so an interrupted run
+leaves no half-written results.
+
+Library use (no Hydra):
+    >>> from binpack.envs import PackingEnv
+    >>> from binpack.heuristics import make_heuristic
+    >>> env = PackingEnv(batch_size=8, items="data/test/cut1.npz", orientations=2, support="zhao")
+    >>> records, wall = run_episodes(make_heuristic("dbl", env), env, num_sequences=8, progress=False)
+    >>> [r.index for r in records] == list(range(8))
+    True
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from binpack.envs import PackingEnv
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+ENV_KEYS = (
+    "container", "orientations", "support", "support_params", "action_mode", "num_candidates",
+    "lookahead", "weights", "load_order", "reward_scale", "item_options",
+)
+
+
+@dataclass
+class EpisodeRecord:
+    """One played sequence."""
+
+    index: int
+    items: list
+    placements: list
+    utilization: float
+    num_items: int
+
+    def to_json(self) -> dict:
+        return {
+            "index": self.index,
+            "items": self.items,
+            "placements": self.placements,
+            "utilization": self.utilization,
+            "num_items": self.num_items,
+        }
+
+
+def resolve_path(path: str | os.PathLike) -> Path:
+    """A path as given, or relative to the repository root when it does not exist here."""
+    path = Path(path)
+    if path.exists() or path.is_absolute():
+        return path
+    candidate = REPO_ROOT / path
+    return candidate if candidate.exists() else path
+
+
+def env_kwargs(env_cfg: Any) -> dict:
+    """PackingEnv keywords from an ``env`` config (a mapping with the ``conf/env`` keys)."""
+    cfg = dict(_plain(env_cfg))
+    kwargs = {key: cfg[key] for key in ENV_KEYS if key in cfg}
+    kwargs["container"] = tuple(kwargs.get("container", (10, 10, 10)))
+    if kwargs.get("support_params") is not None:
+        kwargs["support_params"] = dict(kwargs["support_params"])
+    kwargs["item_options"] = dict(kwargs.get("item_options") or {})
+    return kwargs
+
+
+def _plain(cfg: Any) -> Any:
+    try:
+        from omegaconf import OmegaConf
+
+        if OmegaConf.is_config(cfg):
+            return OmegaConf.to_container(cfg, resolve=True)
+    except ImportError:  # pragma: no cover - hydra is a dependency
+        pass
+    return cfg
+
+
+def run_episodes(
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    env: PackingEnv,
+    num_sequences: int,
+    progress: bool = True,
+    first_sequence: int = 0,
+) -> tuple[list[EpisodeRecord], float]:
+    """Play sequences ``first_sequence .. + num_sequences`` once each with ``policy``.
+
+    The env's slots take the sequences in order as they free up; slots with nothing left to
+    play stay ended. Returns the records in sequence order and the wall time.
+    """
+    (batch,) = env.batch_size
+    stop = first_sequence + num_sequences
+    env.next_sequence_index = first_sequence
+    records: dict[int, EpisodeRecord] = {}
+    bar = _progress(num_sequences, progress)
+    start = time.perf_counter()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        reset = torch.zeros(batch, 1, dtype=torch.bool)
+        reset[: min(batch, num_sequences)] = True
+        td = env.reset(_reset_td(env, reset))
+        live = reset.squeeze(1).clone()
+        while live.any():
+            td = policy(td)
+            td = env.step(td)["next"]
+            finished = live & td["done"].squeeze(1)
+            for slot in finished.nonzero().squeeze(1).tolist():
+                index = int(td["sequence_index"][slot])
+                records[index] = EpisodeRecord(
+                    index=index,
+                    items=env.current_sequence(slot),
+                    placements=env.placed_boxes(slot),
+                    utilization=float(td["utilization"][slot]),
+                    num_items=int(td["num_items"][slot]),
+                )
+                bar.update(1)
+            live &= ~finished
+            if finished.any():
+                left = max(0, stop - env.next_sequence_index)
+                restart = finished.nonzero().squeeze(1)[:left]
+                if len(restart):
+                    flags = torch.zeros(batch, 1, dtype=torch.bool)
+                    flags[restart] = True
+                    td.set("_reset", flags)
+                    td = env.reset(td)
+                    live[restart] = True
+                if bar.total:
+                    bar.set_postfix(utilization=f"{statistics.fmean(r.utilization for r in records.values()):.3f}")
+    bar.close()
+    wall = time.perf_counter() - start
+    return [records[i] for i in sorted(records)], wall
+
+
+def _reset_td(env: PackingEnv, flags: torch.Tensor):
+    from tensordict import TensorDict
+
+    return TensorDict({"_reset": flags}, batch_size=env.batch_size)
+
+
+def _progress(total: int, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc="sequences", disable=not enabled, dynamic_ncols=True)
+
+
+def decision_latency(
+    policy: Callable[[TensorDictBase], TensorDictBase],
+    make_env: Callable[[], PackingEnv],
+    decisions: int = 200,
+) -> dict:
+    """Latency of single decisions (batch 1, one CPU thread): p50/p99/mean in ms."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    env = make_env()
+    times = []
+    try:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = env.reset()
+            policy(td.clone())  # warm-up (lazy initialisation, caches)
+            while len(times) < decisions:
+                start = time.perf_counter()
+                td = policy(td)
+                times.append(time.perf_counter() - start)
+                td = env.step(td)["next"]
+                if td["done"].all():
+                    td = env.reset()
+    finally:
+        torch.set_num_threads(threads)
+    times_ms = sorted(1e3 * t for t in times)
+    return {
+        "decision_ms_p50": _quantile(times_ms, 0.50),
+        "decision_ms_p99": _quantile(times_ms, 0.99),
+        "decision_ms_mean": statistics.fmean(times_ms),
+        "decisions": len(times_ms),
+    }
+
+
+def _quantile(sorted_values: list[float], q: float) -> float:
+    position = q * (len(sorted_values) - 1)
+    low = math.floor(position)
+    high = min(low + 1, len(sorted_values) - 1)
+    return sorted_values[low] + (sorted_values[high] - sorted_values[low]) * (position - low)
+
+
+def summarize(records: list[EpisodeRecord], wall_s: float) -> dict:
+    utilization = [r.utilization for r in records]
+    items = [r.num_items for r in records]
+    return {
+        "num_sequences": len(records),
+        "utilization_mean": statistics.fmean(utilization),
+        "utilization_std": statistics.pstdev(utilization),
+        "utilization_min": min(utilization),
+        "utilization_max": max(utilization),
+        "items_mean": statistics.fmean(items),
+        "items_std": statistics.pstdev(items),
+        "items_per_s": sum(items) / wall_s if wall_s > 0 else float("nan"),
+        "episodes_wall_s": wall_s,
+    }
+
+
+def markdown_table(summary: dict) -> str:
+    env = summary.get("env", {})
+    rows = [
+        ("policy", summary["policy"]),
+        ("data", summary.get("data", "")),
+        ("setting", f"{env.get('orientations')} orientation(s), {env.get('support')} support, {env.get('action_mode')}"),
+        ("sequences", summary["num_sequences"]),
+        ("utilisation", f"{100 * summary['utilization_mean']:.1f}% ± {100 * summary['utilization_std']:.1f}"),
+        ("#items", f"{summary['items_mean']:.2f}"),
+        ("decision ms p50 / p99", f"{summary['decision_ms_p50']:.3f} / {summary['decision_ms_p99']:.3f}"),
+        ("items/s (batched)", f"{summary['items_per_s']:.0f}"),
+        ("wall s", f"{summary['wall_s']:.1f}"),
+    ]
+    return "| metric | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows) + "\n"
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` through a temporary file in the same folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    try:
+        with os.fdopen(handle, "w") as stream:
+            stream.write(text)
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+
+
+@contextlib.contextmanager
+def exit_on_bad_input(program: str):
+    """Turn bad-input errors into a one-line message and exit status 2 (no traceback)."""
+    try:
+        yield
+    except (ValueError, FileNotFoundError, KeyError) as error:
+        message = error.args[0] if isinstance(error, KeyError) and error.args else error
+        print(f"{program}: error: {message}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def write_evaluation(out: Path, summary: dict, records: list[EpisodeRecord]) -> None:
+    """placements.jsonl and table.md first, summary.json last (its presence means complete)."""
+    out = Path(out)
+    summary_path = out / "summary.json"
+    if summary_path.exists():
+        summary_path.unlink()  # a stale summary must not describe new placements
+    write_atomic(out / "placements.jsonl", "".join(json.dumps(r.to_json()) + "\n" for r in records))
+    write_atomic(out / "table.md", markdown_table(summary))
+    write_atomic(summary_path, json.dumps(summary, indent=2) + "\n")
+
+
+def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
+    """A heuristic by name, or a trained agent from a checkpoint path (``*.pt``)."""
+    from binpack.heuristics import HEURISTICS, make_heuristic
+
+    options = dict(options or {})
+    if spec in HEURISTICS:
+        return make_heuristic(spec, env, **options)
+    path = resolve_path(spec)
+    if path.suffix == ".pt" or path.exists():
+        from binpack.agents.checkpoint import policy_from_checkpoint
+
+        return policy_from_checkpoint(path, env, **options)
+    raise ValueError(f"unknown policy {spec!r}: not a heuristic ({sorted(HEURISTICS)}) nor a checkpoint file")
+
+
+def evaluate(
+    policy_spec: str,
+    env_config: dict,
+    data_path: str | os.PathLike,
+    num_sequences: int = 2000,
+    batch_size: int = 500,
+    latency_decisions: int = 200,
+    policy_options: dict | None = None,
+    progress: bool = True,
+    physics: dict | None = None,
+) -> tuple[dict, list[EpisodeRecord]]:
+    """Evaluate a policy on the first ``num_sequences`` sequences of ``data_path``."""
+    if num_sequences < 1:
+        raise ValueError(f"num_sequences must be >= 1, got {num_sequences}")
+    data = resolve_path(data_path)
+    start = time.perf_counter()
+    env = PackingEnv(batch_size=min(batch_size, num_sequences), items=str(data), **env_config)
+    available = env.source.num_sequences
+    if available is not None and num_sequences > available:
+        raise ValueError(f"{data} holds {available} sequences, fewer than num_sequences={num_sequences}")
+    policy = load_policy(policy_spec, env, policy_options)
+    records, episodes_wall = run_episodes(policy, env, num_sequences, progress=progress)
+
+    def single_env():
+        return PackingEnv(batch_size=1, items=str(data), **env_config)
+
+    latency_policy = load_policy(policy_spec, single_env(), policy_options)
+    summary = {
+        "policy": policy_spec,
+        "data": str(data_path),
+        "env": {"container": list(env.container), **{k: v for k, v in env_config.items() if k != "container"}},
+        **summarize(records, episodes_wall),
+        **decision_latency(latency_policy, single_env, latency_decisions),
+    }
+    if physics is not None and physics.get("enabled", False):
+        from binpack.physics import check_packings
+
+        options = {k: v for k, v in physics.items() if k != "enabled"}
+        _, aggregate = check_packings(env.container, [r.placements for r in records], **options)
+        summary["physics"] = aggregate
+    summary["wall_s"] = time.perf_counter() - start
+    summary["machine"] = {"platform": platform.platform(), "torch_threads": torch.get_num_threads()}
+    return summary, records
+
+
+def policy_name(spec: str) -> str:
+    """A folder-safe name for a policy spec (a checkpoint path becomes its file stem)."""
+    return Path(spec).stem if spec.endswith(".pt") or "/" in spec else spec
+
+
+def register_resolvers() -> None:
+    from omegaconf import OmegaConf
+
+    OmegaConf.register_new_resolver("policy_name", policy_name, replace=True)
+
+
+def _hydra_main() -> None:
+    import hydra
+    from omegaconf import DictConfig
+
+    register_resolvers()
+
+    @hydra.main(config_path=str(REPO_ROOT / "conf"), config_name="evaluate", version_base="1.3")
+    def main(cfg: DictConfig) -> None:
+        data_path = cfg.data.path if cfg.data.path is not None else cfg.env.test_file
+        with exit_on_bad_input("binpack.evaluate"):
+            summary, records = evaluate(
+                str(cfg.policy),
+                env_kwargs(cfg.env),
+                data_path,
+                num_sequences=cfg.eval.num_sequences,
+                batch_size=cfg.eval.batch_size,
+                latency_decisions=cfg.eval.latency_decisions,
+                policy_options=_plain(cfg.policy_options),
+                progress=cfg.eval.progress,
+                physics=_plain(cfg.eval.physics) if cfg.eval.physics.enabled else None,
+            )
+        out = Path(cfg.eval.out)
+        write_evaluation(out, summary, records)
+        print(markdown_table(summary))
+        print(f"wrote {out / 'summary.json'}, {out / 'placements.jsonl'}, {out / 'table.md'}")
+
+    main()
+
+
+if __name__ == "__main__":
+    _hydra_main()

@@ -1,0 +1,134 @@
+"""The evaluation harness: every sequence once, well-formed files that replay, clear errors."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from binpack.envs import PackingEnv
+from binpack.envs.geometry import oriented_sizes
+from binpack.evaluate import EpisodeRecord, evaluate, run_episodes, summarize, write_evaluation
+from binpack.heuristics import make_heuristic
+
+ROOT = Path(__file__).resolve().parents[1]
+CUT1 = ROOT / "data" / "test" / "cut1.npz"
+SETTING = {"orientations": 2, "support": "zhao"}
+
+
+@pytest.mark.parametrize("batch", [1, 3, 16])
+def test_every_sequence_is_played_once_whatever_the_batch(batch):
+    env = PackingEnv(batch_size=batch, items=str(CUT1), **SETTING)
+    records, _ = run_episodes(make_heuristic("hm", env), env, num_sequences=10, progress=False)
+    assert [r.index for r in records] == list(range(10))
+    reference_env = PackingEnv(batch_size=10, items=str(CUT1), **SETTING)
+    expected, _ = run_episodes(make_heuristic("hm", reference_env), reference_env, num_sequences=10, progress=False)
+    assert [r.placements for r in records] == [r.placements for r in expected]
+
+
+def replay(container, items, placements, orientations, support):
+    """Step a fresh env through recorded placements; returns the placements it made."""
+    env = PackingEnv(items=[items], container=tuple(container), orientations=orientations, support=support)
+    td = env.reset()
+    L, W, _ = container
+    made = []
+    for x, y, z, lx, ly, lz in placements:
+        sizes = oriented_sizes(td["item"], orientations)[0].tolist()
+        orientation = sizes.index([lx, ly, lz])
+        td["action"] = torch.tensor([orientation * L * W + x * W + y])
+        td = env.step(td)["next"]
+        made.append(td["placement"][0].tolist())
+    return made, td
+
+
+def test_evaluation_writes_well_formed_files_that_replay(tmp_path):
+    summary, records = evaluate("online_bph", SETTING, CUT1, num_sequences=12, batch_size=5,
+                                latency_decisions=20, progress=False)
+    write_evaluation(tmp_path, summary, records)
+    written = json.loads((tmp_path / "summary.json").read_text())
+    for key in ("policy", "env", "num_sequences", "utilization_mean", "utilization_std", "items_mean",
+                "items_per_s", "decision_ms_p50", "decision_ms_p99", "wall_s"):
+        assert key in written
+    assert written["num_sequences"] == 12 and written["decisions"] >= 20
+    assert written["env"]["container"] == [10, 10, 10]
+    lines = (tmp_path / "placements.jsonl").read_text().splitlines()
+    assert len(lines) == 12
+    for line in lines:
+        record = json.loads(line)
+        made, td = replay((10, 10, 10), record["items"], record["placements"], **SETTING)
+        assert made == record["placements"]
+        assert td["utilization"].item() == pytest.approx(record["utilization"])
+        assert record["items"] == [list(map(int, i)) for i in record["items"]]
+    assert "| utilisation |" in (tmp_path / "table.md").read_text()
+
+
+def test_interrupted_evaluation_leaves_no_summary(tmp_path, monkeypatch):
+    import binpack.evaluate as module
+
+    records = [EpisodeRecord(0, [[2, 2, 2]], [[0, 0, 0, 2, 2, 2]], 0.008, 1)]
+    summary = {"policy": "dbl", "env": SETTING, **summarize(records, 1.0),
+               "decision_ms_p50": 0.1, "decision_ms_p99": 0.2, "wall_s": 1.0}
+    write_evaluation(tmp_path, summary, records)
+    assert (tmp_path / "summary.json").exists()
+
+    def interrupted(source, target):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(module.os, "replace", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_evaluation(tmp_path, summary, records)
+    assert not (tmp_path / "summary.json").exists(), "a stale summary must not survive a failed rewrite"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["placements.jsonl", "table.md"], "no temporary files"
+
+
+@pytest.mark.parametrize(
+    "overrides, message",
+    [
+        (["policy=nope"], "unknown policy 'nope'"),
+        (["data.path=missing.npz"], "not found"),
+        (["eval.unknown=1"], "Key 'unknown' is not in struct"),
+        (["env.support=glue"], "unknown support rule"),
+        (["env.container=[3,3,3]"], "does not fit"),
+    ],
+)
+def test_cli_rejects_bad_input_clearly(tmp_path, overrides, message):
+    result = subprocess.run(
+        [sys.executable, "-m", "binpack.evaluate", f"eval.out={tmp_path / 'out'}", "eval.num_sequences=3",
+         "eval.progress=false", *overrides],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    assert result.returncode != 0
+    assert message in result.stderr + result.stdout
+    assert not (tmp_path / "out" / "summary.json").exists()
+
+
+def test_cli_malformed_file_fails_clearly(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text("[[[2, 2]]]")
+    result = subprocess.run(
+        [sys.executable, "-m", "binpack.evaluate", f"data.path={bad}", f"eval.out={tmp_path / 'out'}",
+         "eval.num_sequences=1", "eval.progress=false"],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    assert result.returncode == 2 and "must be a non-empty list" in result.stderr
+
+
+def test_cli_end_to_end(tmp_path):
+    out = tmp_path / "eval"
+    result = subprocess.run(
+        [sys.executable, "-m", "binpack.evaluate", "policy=dbl", "env=cut2", "env.orientations=1",
+         "env.support=zhao", f"eval.out={out}", "eval.num_sequences=6", "eval.latency_decisions=10",
+         "eval.progress=false"],
+        capture_output=True, text=True, cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["policy"] == "dbl" and summary["env"]["support"] == "zhao"
+    assert len((out / "placements.jsonl").read_text().splitlines()) == 6
+
+
+def test_too_many_sequences_requested_fails():
+    with pytest.raises(ValueError, match="fewer than num_sequences"):
+        evaluate("dbl", SETTING, CUT1, num_sequences=2001, progress=False)
