@@ -157,9 +157,11 @@ def run_episodes(
 
 
 def _reset_td(env: PackingEnv, flags: torch.Tensor):
+    """A partial reset of the slots in ``flags``; the others stay ended (nothing to play)."""
     from tensordict import TensorDict
 
-    return TensorDict({"_reset": flags}, batch_size=env.batch_size)
+    idle = ~flags
+    return TensorDict({"_reset": flags, "done": idle, "terminated": idle.clone()}, batch_size=env.batch_size)
 
 
 def _progress(total: int, enabled: bool):

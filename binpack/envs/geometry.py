@@ -122,6 +122,7 @@ class FeasibilityKernel:
         support_params: SupportParams | dict | None = None,
         side_range: tuple[int, int] = (1, 10),
         load_order: bool = False,
+        chunk_size: int = 512,
     ) -> None:
         if support not in SUPPORT_RULES:
             raise ValueError(f"unknown support rule {support!r}; expected one of {SUPPORT_RULES}")
@@ -137,7 +138,7 @@ class FeasibilityKernel:
         self.b_sizes = range(min(smin, self.W), min(smax, self.W) + 1)
         self.height_dtype = _smallest_dtype(self.H + 1)
         max_area = self.a_sizes[-1] * self.b_sizes[-1]
-        self.count_dtype = _smallest_dtype(max_area)
+        self.count_dtype = _smallest_dtype(max_area + 2)
         self.need_counts = support == "zhao" or (support == "com" and self.params.com_min_fraction > 0)
         p_any, p_three, p_four = self.params.zhao_thresholds
         self.need_any = _count_table(max_area, lambda s, a: s / a > p_any)
@@ -145,6 +146,9 @@ class FeasibilityKernel:
         self.need_four = _count_table(max_area, lambda s, a: s / a > p_four)
         self.need_com = _count_table(max_area, lambda s, a: s / a >= self.params.com_min_fraction)
         self.need_full = torch.arange(max_area + 1)
+        self.chunk_size = chunk_size
+        self._workspaces: dict[tuple, _Workspace] = {}
+        self._tables: dict[tuple, torch.Tensor] = {}
 
     def __call__(
         self,
@@ -154,188 +158,279 @@ class FeasibilityKernel:
         weight_map: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
         """Returns ``mask`` (N, O, L, W) bool and the resting heights ``z`` (N, O, L, W)."""
-        mask, z = self.padded(height_map, sizes, weight, weight_map)
-        n, num_orient = sizes.shape[:2]
-        Wp = z.shape[-1] // self.L
-        crop = lambda t: t.view(n, num_orient, self.L, Wp)[..., : self.W].contiguous()  # noqa: E731
-        return crop(mask), crop(z)
+        mask, z = self.compute(height_map, sizes, weight, weight_map)
+        shape = (*sizes.shape[:2], self.L, self.W)
+        return mask.view(shape).clone(), z.view(shape).clone()
 
-    def row_width(self) -> int:
-        """Width Wp of the padded rows used by :meth:`padded` (W plus the largest side - 1)."""
-        return self.W + self.b_sizes[-1] - 1
-
-    def padded(
+    def compute(
         self,
         height_map: torch.Tensor,
         sizes: torch.Tensor,
         weight: torch.Tensor | None = None,
         weight_map: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor]:
-        """Like ``__call__`` but in the padded layout (N, O, L * Wp), cell (x, y) at x * Wp + y;
-        columns y >= W are junk. Avoids two crops when only a few entries are read."""
-        # Every env's height map is one flat row of an (L + amax) x Wp grid padded with the wall
-        # height H + 1, so a shift by (dx, dy) is the contiguous slice at dx * Wp + dy and all
-        # elementwise work runs on contiguous memory.
+        """Like ``__call__``, shaped (N, O, L * W), but the results live in the kernel's
+        workspace and are overwritten by its next call: copy what must be kept.
+
+        Large batches run in chunks of ``chunk_size`` envs: the working set of a chunk stays
+        in cache, which is several times faster than streaming the whole batch per op. The
+        per-orientation bookkeeping is done once for the whole batch."""
         n, num_orient = sizes.shape[:2]
-        device = height_map.device
-        L, W, H = self.L, self.W, self.H
-        amax = self.a_sizes[-1]
-        Wp = self.row_width()
-        P = L * Wp
-        grid = torch.full((n, L + amax, Wp), H + 1, dtype=self.height_dtype, device=device)
-        grid[:, :L, :W] = height_map
-        flat = grid.view(n, -1)
-        lx, ly, lz = sizes.unbind(-1)
-        ia = lx.clamp(self.a_sizes[0], amax) - self.a_sizes[0]
-        ib = ly.clamp(self.b_sizes[0], self.b_sizes[-1]) - self.b_sizes[0]
-        footprint = ia * len(self.b_sizes) + ib
-        env_rows = torch.arange(n, device=device).unsqueeze(1)
-
-        def select(stack: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
-            """Plane index[n, o] of stack (n, planes, P), for every (n, o): (n, O, P)."""
-            planes = stack.shape[1]
-            rows = (env_rows * planes + index).reshape(-1)
-            return stack.reshape(n * planes, P).index_select(0, rows).view(n, num_orient, P)
-
-        def per_orientation(values: torch.Tensor, dtype: torch.dtype) -> torch.Tensor:
-            """(n, O) values as a contiguous (n, O, P) tensor (faster than broadcasting ops)."""
-            return values.to(dtype).view(n, num_orient, 1).expand(n, num_orient, P).contiguous()
-
-        window_max, window_count = self._window_stats(flat, Wp, P)
-        z = select(window_max, footprint)
-        fits = (lx <= L) & (ly <= W) & (lz <= H)
-        mask = z <= per_orientation(torch.where(fits, H - lz, -1), z.dtype)
-        if self.support != "none":
-            area = (lx * ly).clamp(max=len(self.need_any) - 1)
-
-            def need(table: torch.Tensor) -> torch.Tensor:
-                return per_orientation(table.to(device)[area], self.count_dtype)
-
-        if self.support == "full":
-            mask &= select(window_count, footprint) == need(self.need_full)
-        elif self.support == "zhao":
-            count = select(window_count, footprint)
-            a_shift = [(a - 1) * Wp for a in self.a_sizes]
-            b_shift = [b - 1 for b in self.b_sizes]
-            xy_shift = [sa + sb for sa in a_shift for sb in b_shift]
-            corners = flat[:, :P].unsqueeze(1).eq(z).view(torch.int8).to(self.count_dtype)
-            for shifts, index in ((a_shift, ia), (b_shift, ib), (xy_shift, footprint)):
-                corners += select(self._shifted(flat, shifts, P), index).eq(z).view(torch.int8).to(self.count_dtype)
-            three = torch.full_like(corners, 3)
-            mask &= (
-                (count >= need(self.need_any))
-                | ((corners >= three) & (count >= need(self.need_three)))
-                | ((corners > three) & (count >= need(self.need_four)))
+        if self.load_order and (weight is None or weight_map is None):
+            raise ValueError("load_order needs the item weight and the weight map")
+        plan = self._plan(sizes)
+        if n <= self.chunk_size:
+            return self._compute_chunk(height_map, plan, weight, weight_map)
+        P = self.L * self.W
+        ws = self._workspace(n, height_map.device)
+        mask = ws("mask_all", (n, num_orient, P), torch.bool)
+        z = ws("z_all", (n, num_orient, P), self.height_dtype)
+        for start in range(0, n, self.chunk_size):
+            part = slice(start, start + self.chunk_size)
+            chunk_mask, chunk_z = self._compute_chunk(
+                height_map[part],
+                {key: value[part] for key, value in plan.items()},
+                None if weight is None else weight[part],
+                None if weight_map is None else weight_map[part],
             )
-        elif self.support == "com":
-            centre = self._shifted(self._centre_pools(flat, Wp), self._centre_shifts(Wp), P, sources=True)
-            mask &= select(centre, footprint) == z
-            if self.need_counts:
-                mask &= select(window_count, footprint) >= need(self.need_com)
-        if self.load_order:
-            if weight is None or weight_map is None:
-                raise ValueError("load_order needs the item weight and the weight map")
-            lightest = select(self._support_min_weight(flat, weight_map, Wp, P), footprint)
-            mask &= lightest >= per_orientation(weight.view(n, 1).expand(n, num_orient), lightest.dtype)
+            mask[part] = chunk_mask
+            z[part] = chunk_z
         return mask, z
 
-    @staticmethod
-    def _shifted(flat, shifts, P: int, sources: bool = False) -> torch.Tensor:
-        """Stack the slices ``flat[:, s : s + P]`` (or ``flat[k][:, s : s + P]``) into (n, S, P)."""
-        first = flat[shifts[0][0]] if sources else flat
-        out = torch.empty(first.shape[0], len(shifts), P, dtype=first.dtype, device=first.device)
-        for i, shift in enumerate(shifts):
-            source, start = (flat[shift[0]], shift[1]) if sources else (flat, shift)
-            out[:, i].copy_(source[:, start : start + P])
-        return out
+    def empty(self, sizes: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``compute`` for empty containers: every placement inside the container with
+        lz <= H is feasible (the floor supports everything) and rests at z = 0."""
+        n, num_orient = sizes.shape[:2]
+        plan = self._plan(sizes)
+        mask = self._inside_table(sizes.device)[plan["ab"].view(-1)].view(n, num_orient, -1)
+        mask = mask & (plan["ceiling"] > 0).unsqueeze(-1)
+        return mask, torch.zeros(mask.shape, dtype=self.height_dtype, device=sizes.device)
 
-    def _window_stats(self, flat: torch.Tensor, Wp: int, P: int):
-        """Per footprint (a, b): window max and (when a rule needs it) the count of cells at
-        the max, as (n, A*B, P); separable, with the associative (max, count) combine. Each
-        step writes straight into its slot of the output stack."""
-        n, device = flat.shape[0], flat.device
+    def _plan(self, sizes: torch.Tensor) -> dict[str, torch.Tensor]:
+        """Per (env, orientation) indices: footprint planes and the rows of constant values
+        (ceiling, count thresholds) each rule compares against. Each (N, O) long."""
+        L, W, H = self.L, self.W, self.H
+        lx, ly, lz = sizes.unbind(-1)
+        na = len(self.a_sizes)
+        ia = lx.clamp(self.a_sizes[0], self.a_sizes[-1]) - self.a_sizes[0]
+        ib = ly.clamp(self.b_sizes[0], self.b_sizes[-1]) - self.b_sizes[0]
+        fits = (lx <= L) & (ly <= W) & (lz <= H)
+        plan = {"a": ia, "b": ib, "ab": ib * na + ia, "ceiling": torch.where(fits, H - lz, -1) + 1}
+        area = (lx * ly).clamp(max=len(self.need_any) - 1)
+        tables = {"full": self.need_full, "zhao": (self.need_any, self.need_three, self.need_four)}
+        if self.support == "full":
+            plan["need_full"] = self.need_full.to(sizes.device)[area] + 1
+        elif self.support == "zhao":
+            for name, table in zip(("need_any", "need_three", "need_four"), tables["zhao"]):
+                plan[name] = table.to(sizes.device)[area] + 1
+            plan["three"] = torch.full_like(lx, 3 + 1)
+        elif self.support == "com" and self.need_counts:
+            plan["need_com"] = self.need_com.to(sizes.device)[area] + 1
+        return plan
+
+    def _compute_chunk(self, height_map, plan, weight=None, weight_map=None):
+        # Every env's height map is one flat row (cell (x, y) at x * W + y) followed by amax
+        # rows of the wall height H + 1, so the cell shifted by (dx, dy) is the contiguous
+        # slice at dx * W + dy. A window that runs past y = W reads the next row: those
+        # placements are out of bounds and masked by a static table. Stacks are plane-major,
+        # (planes, n, P), and every op writes into a reused buffer: large fresh allocations
+        # cost more than the arithmetic here.
+        n, num_orient = plan["a"].shape
+        device = height_map.device
+        ws = self._workspace(n, device)
+        L, W, H = self.L, self.W, self.H
+        amax = self.a_sizes[-1]
+        P = L * W
+        flat = ws("grid", (n, (L + amax) * W + self.b_sizes[-1]), self.height_dtype)
+        flat.fill_(H + 1)
+        flat[:, :P] = height_map.reshape(n, P)
+        env_index = torch.arange(n, device=device).unsqueeze(1)
+
+        def select(name: str, stack: torch.Tensor, plane: str) -> torch.Tensor:
+            """Per (env, orientation), its plane of ``stack`` (planes, n, P): (n, O, P)."""
+            out = ws(name, (n, num_orient, P), stack.dtype)
+            rows = (plan[plane] * n + env_index).view(-1)
+            torch.index_select(stack.view(-1, P), 0, rows, out=out.view(-1, P))
+            return out
+
+        def constant(name: str, dtype: torch.dtype) -> torch.Tensor:
+            """The plan's (n, O) values spread over (n, O, P): rows of a table of constant rows
+            (much faster than a broadcasting op or an expanded copy)."""
+            out = ws(name, (n, num_orient, P), dtype)
+            table = self._constant_rows(dtype, P, device)
+            torch.index_select(table, 0, plan[name].view(-1), out=out.view(-1, P))
+            return out
+
+        def at_least(values: torch.Tensor, name: str) -> torch.Tensor:
+            return torch.ge(values, constant(name, values.dtype), out=ws(name + "_ok", values.shape, torch.bool))
+
+        window_max, window_count = self._window_stats(ws, flat, n, P)
+        z = select("z", window_max, "ab")
+        mask = ws("mask", (n, num_orient, P), torch.bool)
+        torch.le(z, constant("ceiling", z.dtype), out=mask)
+        scratch = ws("scratch", (n, num_orient, P), torch.bool)
+        inside = torch.index_select(self._inside_table(device), 0, plan["ab"].view(-1), out=scratch.view(-1, P))
+        mask &= inside.view(n, num_orient, P)
+        if self.support == "full":
+            mask &= at_least(select("count", window_count, "ab"), "need_full")
+        elif self.support == "zhao":
+            count = select("count", window_count, "ab")
+            corners = self._corner_count(ws, flat, z, select, n, P)
+            three = constant("three", corners.dtype)
+            accepted = at_least(count, "need_any")
+            accepted |= at_least(count, "need_three").logical_and_(torch.ge(corners, three, out=scratch))
+            accepted |= at_least(count, "need_four").logical_and_(torch.gt(corners, three, out=scratch))
+            mask &= accepted
+        elif self.support == "com":
+            centre = select("centre", self._centre_min(ws, flat, n, P), "ab")
+            mask &= torch.eq(centre, z, out=scratch)
+            if self.need_counts:
+                mask &= at_least(select("count", window_count, "ab"), "need_com")
+        if self.load_order:
+            lightest = select("lightest", self._support_min_weight(flat, weight_map, n, P), "ab")
+            heavy = weight.view(n, 1, 1).expand(n, num_orient, P)
+            mask &= torch.ge(lightest, heavy, out=scratch)
+        return mask, z
+
+    def _inside_table(self, device: torch.device) -> torch.Tensor:
+        """(B*A, L*W) bool, plane b-major then a: footprint (a, b) at (x, y) is inside."""
+        key = ("inside", str(device))
+        if key not in self._tables:
+            x = torch.arange(self.L, device=device).view(1, 1, -1, 1)
+            y = torch.arange(self.W, device=device).view(1, 1, 1, -1)
+            a = torch.tensor(list(self.a_sizes), device=device).view(1, -1, 1, 1)
+            b = torch.tensor(list(self.b_sizes), device=device).view(-1, 1, 1, 1)
+            self._tables[key] = ((x + a <= self.L) & (y + b <= self.W)).reshape(-1, self.L * self.W)
+        return self._tables[key]
+
+    def _constant_rows(self, dtype: torch.dtype, P: int, device: torch.device) -> torch.Tensor:
+        """Row v + 1 is the value v repeated P times, for v in [-1, max(H, largest area) + 1]
+        (the plan stores v + 1)."""
+        key = (dtype, P, str(device))
+        if key not in self._tables:
+            values = torch.arange(-1, max(self.H, len(self.need_any)) + 2, device=device).to(dtype)
+            self._tables[key] = values.view(-1, 1).expand(-1, P).contiguous()
+        return self._tables[key]
+
+    def _workspace(self, n: int, device: torch.device) -> "_Workspace":
+        key = (n, str(device))
+        if key not in self._workspaces:
+            if len(self._workspaces) >= 4:  # small batches (partial resets) make way first
+                self._workspaces.pop(min(self._workspaces))
+            self._workspaces[key] = _Workspace(device)
+        return self._workspaces[key]
+
+    def _window_stats(self, ws: "_Workspace", flat: torch.Tensor, n: int, P: int):
+        """Per footprint (a, b), plane b-major then a: the window max and (when a rule needs
+        it) the count of cells at the max, as (B*A, n, P); separable, x then y, with the
+        associative combine (m1, c1) + (m2, c2) = (max, c1 [m1 = max] + c2 [m2 = max])."""
         a_sizes, b_sizes = self.a_sizes, self.b_sizes
-        with_count = self.need_counts or self.support == "full"
+        with_count = self.support in ("full", "zhao") or self.need_counts
         span = P + b_sizes[-1] - 1
-        count_dtype = self.count_dtype
-        rows_top = torch.empty(n, len(a_sizes), span, dtype=flat.dtype, device=device)
-        window_max = torch.empty(n, len(a_sizes), len(b_sizes), P, dtype=flat.dtype, device=device)
-        if with_count:
-            rows_count = torch.empty(n, len(a_sizes), span, dtype=count_dtype, device=device)
-            window_count = torch.empty(n, len(a_sizes), len(b_sizes), P, dtype=count_dtype, device=device)
+        height, counts = self.height_dtype, self.count_dtype
+        rows_top = ws("rows_top", (len(a_sizes), n, span), height)
+        window_max = ws("window_max", (len(b_sizes), len(a_sizes), n, P), height)
+        rows_count = ws("rows_count", (len(a_sizes), n, span), counts) if with_count else None
+        window_count = ws("window_count", (len(b_sizes), len(a_sizes), n, P), counts) if with_count else None
 
-        def at_max(values, raised):
-            return values.eq(raised).view(torch.int8).to(count_dtype)
+        def grow(name, top, count, new, new_count, out_top, out_count):
+            """One step of the running window: add the row/column ``new`` (with its counts)."""
+            torch.maximum(top, new, out=out_top)
+            if not with_count:
+                return
+            kept = ws(name + "_kept", top.shape, torch.bool)
+            added = ws(name + "_added", top.shape, torch.bool)
+            torch.eq(top, out_top, out=kept)
+            torch.eq(new, out_top, out=added)
+            grown = ws(name + "_grown", top.shape, counts)
+            torch.mul(count, kept.view(torch.int8), out=grown)
+            if new_count is None:
+                torch.add(grown, added.view(torch.int8), out=out_count)
+            else:
+                torch.mul(new_count, added.view(torch.int8), out=out_count)
+                out_count += grown
 
-        def run(top, count, sizes, shift, new_count, out_top, out_count):
-            """Cumulative windows 1..max(sizes) along one axis; window k starts at shift(k)."""
-            for k in range(1, sizes[-1] + 1):
-                slot = k - sizes[0]
-                if k > 1:
-                    new = shift(top_source, k)
-                    raised = torch.maximum(top, new, out=out_top(slot) if slot >= 0 else None)
-                    if with_count:
-                        grown = count * at_max(top, raised)
-                        extra = new_count(k) * at_max(new, raised)
-                        count = torch.add(grown, extra, out=out_count(slot) if slot >= 0 else None)
-                    top = raised
-                elif slot == 0:
-                    out_top(0).copy_(top)
-                    if with_count:
-                        out_count(0).copy_(count)
+        ones = ws("ones", (n, span), counts)
+        ones.fill_(1)
+        top, count = flat[:, :span], ones
+        for a in range(1, a_sizes[-1] + 1):
+            slot = a - a_sizes[0]
+            out_top = rows_top[slot] if slot >= 0 else ws(f"x_top{a % 2}", (n, span), height)
+            out_count = None
+            if with_count:
+                out_count = rows_count[slot] if slot >= 0 else ws(f"x_count{a % 2}", (n, span), counts)
+            if a == 1:
+                out_top.copy_(top)
+                if with_count:
+                    out_count.fill_(1)
+            else:
+                grow("x", top, count, flat[:, (a - 1) * self.W : (a - 1) * self.W + span], None, out_top, out_count)
+            top, count = out_top, out_count
+        top = rows_top[..., :P]
+        count = rows_count[..., :P] if with_count else None
+        for b in range(1, b_sizes[-1] + 1):
+            slot = b - b_sizes[0]
+            shape = (len(a_sizes), n, P)
+            out_top = window_max[slot] if slot >= 0 else ws(f"y_top{b % 2}", shape, height)
+            out_count = None
+            if with_count:
+                out_count = window_count[slot] if slot >= 0 else ws(f"y_count{b % 2}", shape, counts)
+            if b == 1:
+                out_top.copy_(top)
+                if with_count:
+                    out_count.copy_(count)
+            else:
+                new_count = rows_count[..., b - 1 : b - 1 + P] if with_count else None
+                grow("y", top, count, rows_top[..., b - 1 : b - 1 + P], new_count, out_top, out_count)
+            top, count = out_top, out_count
+        return window_max, window_count
 
-        top_source = flat
-        ones = torch.ones(n, span, dtype=count_dtype, device=device) if with_count else None
-        run(
-            flat[:, :span],
-            ones,
-            a_sizes,
-            lambda source, k: source[:, (k - 1) * Wp : (k - 1) * Wp + span],
-            lambda k: ones,
-            lambda i: rows_top[:, i],
-            (lambda i: rows_count[:, i]) if with_count else None,
-        )
-        top_source = rows_top
-        run(
-            rows_top[..., :P],
-            rows_count[..., :P] if with_count else None,
-            b_sizes,
-            lambda source, k: source[..., k - 1 : k - 1 + P],
-            (lambda k: rows_count[..., k - 1 : k - 1 + P]) if with_count else None,
-            lambda j: window_max[:, :, j],
-            (lambda j: window_count[:, :, j]) if with_count else None,
-        )
-        planes = len(a_sizes) * len(b_sizes)
-        return window_max.view(n, planes, P), (window_count.view(n, planes, P) if with_count else None)
+    def _corner_count(self, ws, flat, z, select, n, P) -> torch.Tensor:
+        """How many of the footprint's 4 corner cells are at the resting height, (n, O, P)."""
+        a_shifts = [(a - 1) * self.W for a in self.a_sizes]
+        b_shifts = [b - 1 for b in self.b_sizes]
+        ab_shifts = [sa + sb for sb in b_shifts for sa in a_shifts]
+        corners = ws("corners", z.shape, self.count_dtype)
+        at_z = ws("at_z", z.shape, torch.bool)
+        torch.eq(flat[:, :P].unsqueeze(1), z, out=at_z)
+        corners.copy_(at_z.view(torch.int8))
+        for name, shifts in (("a", a_shifts), ("b", b_shifts), ("ab", ab_shifts)):
+            stack = ws("shifted_" + name, (len(shifts), n, P), flat.dtype)
+            for i, shift in enumerate(shifts):
+                stack[i].copy_(flat[:, shift : shift + P])
+            torch.eq(select("corner_" + name, stack, name), z, out=at_z)
+            corners += at_z.view(torch.int8)
+        return corners
 
-    def _centre_pools(self, flat: torch.Tensor, Wp: int) -> dict:
-        """Min over 1x1, 2x1, 1x2 and 2x2 blocks, each as a flat row per env."""
+    def _centre_min(self, ws, flat: torch.Tensor, n: int, P: int) -> torch.Tensor:
+        """Per footprint (plane b-major then a): the min height over the cells whose square
+        contains the centre of the base (1x1, 2x1, 1x2 or 2x2 blocks), (B*A, n, P)."""
+        W = self.W
         length = flat.shape[1]
-        pair_x = torch.minimum(flat[:, : length - Wp], flat[:, Wp:])
-        return {
+        pair_x = torch.minimum(flat[:, : length - W], flat[:, W:])
+        pooled = {
             (1, 1): flat,
             (2, 1): pair_x,
             (1, 2): torch.minimum(flat[:, :-1], flat[:, 1:]),
             (2, 2): torch.minimum(pair_x[:, :-1], pair_x[:, 1:]),
         }
+        stack = ws("centre_stack", (len(self.b_sizes) * len(self.a_sizes), n, P), flat.dtype)
+        plane = 0
+        for b in self.b_sizes:
+            for a in self.a_sizes:
+                start = ((a - 1) // 2) * W + (b - 1) // 2
+                stack[plane].copy_(pooled[(2 - a % 2, 2 - b % 2)][:, start : start + P])
+                plane += 1
+        return stack
 
-    def _centre_shifts(self, Wp: int) -> list:
-        """For each footprint (a, b): (pool, start) of the block under the centre of the base."""
-        return [
-            ((2 - a % 2, 2 - b % 2), ((a - 1) // 2) * Wp + (b - 1) // 2) for a in self.a_sizes for b in self.b_sizes
-        ]
-
-    def _support_min_weight(self, flat: torch.Tensor, weight_map: torch.Tensor, Wp: int, P: int) -> torch.Tensor:
-        """Per footprint: the lightest top box among the cells at the window max (floor: inf)."""
-        n = flat.shape[0]
-        L, W = self.L, self.W
-        bmax = self.b_sizes[-1]
+    def _support_min_weight(self, flat: torch.Tensor, weight_map: torch.Tensor, n: int, P: int):
+        """Per footprint (plane b-major then a): the lightest top box among the cells at the
+        window max (floor cells weigh +inf), (B*A, n, P). Used by the load-order rule only."""
+        W = self.W
         inf = torch.tensor(float("inf"), device=flat.device)
-        grid = torch.full((n, flat.shape[1] // Wp, Wp), float("inf"), device=flat.device)
-        heights = flat.view(n, -1, Wp)[:, :L, :W]
-        grid[:, :L, :W] = torch.where(heights == 0, inf, weight_map.float())
-        weights = grid.view(n, -1)
-        span = P + bmax - 1
+        weights = torch.full(flat.shape, float("inf"), device=flat.device)
+        weights[:, :P] = torch.where(flat[:, :P] == 0, inf, weight_map.reshape(n, P).float())
+        span = P + self.b_sizes[-1] - 1
 
         def combine(top, light, new_top, new_light):
             raised = torch.maximum(top, new_top)
@@ -348,22 +443,37 @@ class FeasibilityKernel:
         top, light = flat[:, :span], weights[:, :span]
         for a in range(1, self.a_sizes[-1] + 1):
             if a > 1:
-                shift = (a - 1) * Wp
+                shift = (a - 1) * W
                 top, light = combine(top, light, flat[:, shift : shift + span], weights[:, shift : shift + span])
             if a in self.a_sizes:
                 row_top.append(top)
                 row_light.append(light)
-        rows_top, rows_light = torch.stack(row_top, 1), torch.stack(row_light, 1)
+        rows_top, rows_light = torch.stack(row_top), torch.stack(row_light)
         result = []
         top, light = rows_top[..., :P], rows_light[..., :P]
-        for b in range(1, bmax + 1):
+        for b in range(1, self.b_sizes[-1] + 1):
             if b > 1:
                 top, light = combine(
                     top, light, rows_top[..., b - 1 : b - 1 + P], rows_light[..., b - 1 : b - 1 + P]
                 )
             if b in self.b_sizes:
                 result.append(light)
-        return torch.stack(result, 2).view(n, -1, P)
+        return torch.stack(result)
+
+
+class _Workspace:
+    """Named buffers reused across calls of the same batch size."""
+
+    def __init__(self, device: torch.device) -> None:
+        self.device = device
+        self.buffers: dict[str, torch.Tensor] = {}
+
+    def __call__(self, name: str, shape: tuple, dtype: torch.dtype) -> torch.Tensor:
+        buffer = self.buffers.get(name)
+        if buffer is None or buffer.shape != shape or buffer.dtype != dtype:
+            buffer = torch.empty(shape, dtype=dtype, device=self.device)
+            self.buffers[name] = buffer
+        return buffer
 
 
 def place_boxes(
@@ -378,10 +488,14 @@ def place_boxes(
 
     ``top`` must be at least every height under the footprint (it is z + lz with z the max).
     """
-    n, L, W = height_map.shape
-    xs = torch.arange(L, device=height_map.device).view(1, L, 1)
-    ys = torch.arange(W, device=height_map.device).view(1, 1, W)
-    inside = (
-        (xs >= x.view(n, 1, 1)) & (xs < (x + lx).view(n, 1, 1)) & (ys >= y.view(n, 1, 1)) & (ys < (y + ly).view(n, 1, 1))
-    )
-    return torch.maximum(height_map, inside * top.view(n, 1, 1).to(height_map.dtype))
+    return torch.maximum(height_map, footprint_mask(height_map.shape, x, y, lx, ly) * top.view(-1, 1, 1))
+
+
+def footprint_mask(shape: torch.Size, x, y, lx, ly) -> torch.Tensor:
+    """(n, L, W) bool: the cells [x, x+lx) x [y, y+ly) of each env."""
+    n, L, W = shape
+    rows = torch.arange(L, device=x.device)
+    cols = torch.arange(W, device=x.device)
+    in_x = (rows >= x.view(n, 1)) & (rows < (x + lx).view(n, 1))
+    in_y = (cols >= y.view(n, 1)) & (cols < (y + ly).view(n, 1))
+    return in_x.unsqueeze(2) & in_y.unsqueeze(1)

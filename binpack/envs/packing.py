@@ -50,6 +50,7 @@ from binpack.envs.geometry import (
     SUPPORT_RULES,
     FeasibilityKernel,
     SupportParams,
+    footprint_mask,
     oriented_sizes,
     place_boxes,
 )
@@ -143,7 +144,8 @@ class PackingEnv(EnvBase):
         self._next_sequence = 0
         self._seed = seed
         self._make_specs()
-        self._state = self._empty_state()
+        self._state = self._empty_state(self.batch_size[0])
+        self._state["done"].fill_(True)
 
     # ------------------------------------------------------------------ setup
     def _check_items_fit(self) -> None:
@@ -195,8 +197,8 @@ class PackingEnv(EnvBase):
             done=done, terminated=done.clone(), truncated=done.clone(), shape=(n,), device=self.device
         )
 
-    def _empty_state(self) -> TensorDict:
-        (n,) = self.batch_size
+    def _empty_state(self, n: int) -> TensorDict:
+        """State of ``n`` fresh bins (sequences still to be loaded)."""
         L, W, _ = self.container
         S = self.source.max_length
         state = {
@@ -205,13 +207,13 @@ class PackingEnv(EnvBase):
             "length": torch.zeros(n, dtype=torch.int64),
             "cursor": torch.zeros(n, dtype=torch.int64),
             "sequence_index": torch.zeros(n, dtype=torch.int64),
-            "done": torch.ones(n, dtype=torch.bool),
+            "done": torch.zeros(n, dtype=torch.bool),
             "placed_volume": torch.zeros(n, dtype=torch.int64),
             "num_items": torch.zeros(n, dtype=torch.int64),
             "placed": torch.full((n, S, 6), -1, dtype=torch.int64),
             "last_placement": torch.full((n, 6), -1, dtype=torch.int64),
             "mask": torch.ones(n, self.num_actions, dtype=torch.bool),
-            "z": torch.zeros(n, self.num_orientations * L * self.kernel.row_width(), dtype=self.kernel.height_dtype),
+            "z": torch.zeros(n, self.num_orientations * L * W, dtype=self.kernel.height_dtype),
         }
         if self.action_mode == "candidates":
             state["candidates"] = torch.zeros(n, self.num_candidates, 6, dtype=torch.int64)
@@ -219,7 +221,7 @@ class PackingEnv(EnvBase):
         if self.source.weighted:
             state["weights"] = torch.zeros(n, S)
             state["weight_map"] = torch.zeros(n, L, W)
-        return TensorDict(state, batch_size=self.batch_size, device=self.device)
+        return TensorDict(state, batch_size=[n], device=self.device)
 
     # ------------------------------------------------------------------ public helpers
     @property
@@ -265,22 +267,37 @@ class PackingEnv(EnvBase):
         rows = torch.arange(n, device=self.device) if reset is None else reset.view(n).nonzero().squeeze(1)
         if len(rows):
             self._start_sequences(rows)
-        return self._observation()
+        out = self._observation()
+        done = self._state["done"].view(n, 1).clone()
+        out.set("done", done)
+        out.set("terminated", done.clone())
+        out.set("truncated", torch.zeros_like(done))
+        return out
+
+    def _reset_proc_data(self, tensordict, tensordict_reset):
+        # ``_reset`` returns the complete, current observation of every env, reset or not, so
+        # the input is simply updated. (TorchRL's generic merge masks every key with the
+        # reset flags, which at large batches costs more than a whole step here.)
+        self._reset_check_done(tensordict, tensordict_reset)
+        if tensordict is None:
+            return tensordict_reset
+        for key in self.reset_keys:
+            tensordict.pop(key, None)
+        return tensordict.update(tensordict_reset)
 
     def _start_sequences(self, rows: torch.Tensor) -> None:
         indices = torch.arange(len(rows)) + self._next_sequence
         self._next_sequence += len(rows)
         batch = self.source.get(indices)
-        fresh = self._empty_state()[: len(rows)]
+        fresh = self._empty_state(len(rows))
         fresh["items"] = batch.items.to(self.device)
         fresh["length"] = batch.lengths.to(self.device)
         fresh["sequence_index"] = indices.to(self.device)
-        fresh["done"].zero_()
         if self.source.weighted:
             fresh["weights"] = batch.weights.to(self.device)
             fresh["weight_map"].fill_(float("inf"))
         self._state[rows] = fresh
-        self._update_actions(None if len(rows) == self.batch_size[0] else rows)
+        self._update_actions(None if len(rows) == self.batch_size[0] else rows, empty=True)
 
     def _get(self, key: str, rows: torch.Tensor | None) -> torch.Tensor:
         """``state[key]`` for ``rows`` (None: every env)."""
@@ -303,30 +320,35 @@ class PackingEnv(EnvBase):
             weight = self._get("weights", rows).gather(1, cursor.view(-1, 1)).squeeze(1)
         return item, weight
 
-    def _update_actions(self, rows: torch.Tensor | None) -> None:
-        """Recompute mask, resting heights (and candidates) of ``rows``; end those with no fit."""
+    def _update_actions(self, rows: torch.Tensor | None, empty: bool = False) -> None:
+        """Recompute mask, resting heights (and candidates) of ``rows`` (``empty``: their
+        containers are empty); end those with no fit."""
         item, weight = self._current_item(rows)
         sizes = oriented_sizes(item, self.num_orientations)
         height_map = self._get("height_map", rows)
-        weight_map = self._get("weight_map", rows) if self.source.weighted else None
-        mask, z = self.kernel.padded(height_map, sizes, weight, weight_map)
+        if empty:
+            mask, z = self.kernel.empty(sizes)
+        else:
+            weight_map = self._get("weight_map", rows) if self.source.weighted else None
+            mask, z = self.kernel.compute(height_map, sizes, weight, weight_map)
         count = len(sizes)
-        L, W, _ = self.container
-        mask = mask.view(count, -1, L, self.kernel.row_width())[..., :W]
         exhausted = self._get("cursor", rows) >= self._get("length", rows)
+        if exhausted.any():
+            mask[exhausted] = False
         if self.action_mode == "candidates":
-            grid_mask = mask & ~exhausted.view(-1, 1, 1, 1)
-            grid_z = z.view(count, -1, L, self.kernel.row_width())[..., :W]
-            features, valid, grid_action = rank_candidates(grid_mask, grid_z, sizes, height_map, self.num_candidates)
+            grid_shape = (count, self.num_orientations, *self.container[:2])
+            features, valid, grid_action = rank_candidates(
+                mask.view(grid_shape), z.view(grid_shape), sizes, height_map, self.num_candidates
+            )
             self._set("candidates", rows, features)
             self._set("candidate_action", rows, grid_action)
             action_mask = valid
         else:
-            action_mask = torch.empty(count, self.num_actions, dtype=torch.bool, device=self.device)
-            torch.logical_and(mask, ~exhausted.view(-1, 1, 1, 1), out=action_mask.view(mask.shape))
-        stuck = ~action_mask.any(1)
-        action_mask |= stuck.unsqueeze(1)
+            action_mask = mask.view(count, -1)
+        stuck = action_mask.view(torch.int8).amax(1) == 0  # faster than .any(1) on CPU
         self._set("mask", rows, action_mask)
+        if stuck.any():
+            self._state["mask"][stuck.nonzero().squeeze(1) if rows is None else rows[stuck]] = True
         self._set("z", rows, z.view(count, -1))
         self._set("done", rows, stuck)
 
@@ -352,7 +374,7 @@ class PackingEnv(EnvBase):
             rows = legal.nonzero().squeeze(1)
             reward[rows], placement[rows] = self._place(rows, grid_action[rows])
         state["done"] |= active & ~legal
-        state["mask"][state["done"]] = True
+        state["mask"] |= state["done"].unsqueeze(1)
         state["last_placement"] = placement
         out = self._observation()
         done = state["done"].view(n, 1).clone()
@@ -366,18 +388,16 @@ class PackingEnv(EnvBase):
         """Place the current item of ``rows`` by ``grid_action``; returns the reward (volume
         fraction) and the placements (x, y, z, lx, ly, lz)."""
         L, W, _ = self.container
-        Wp = self.kernel.row_width()
         item, weight = self._current_item(rows)
         orientation = grid_action // (L * W)
         x = (grid_action % (L * W)) // W
         y = grid_action % W
         sizes = oriented_sizes(item, self.num_orientations)
         lx, ly, lz = sizes.gather(1, orientation.view(-1, 1, 1).expand(-1, 1, 3)).squeeze(1).unbind(-1)
-        padded_action = orientation * (L * Wp) + x * Wp + y
-        z = self._get("z", rows).gather(1, padded_action.view(-1, 1)).squeeze(1).long()
+        z = self._get("z", rows).gather(1, grid_action.view(-1, 1)).squeeze(1).long()
         height_map = self._get("height_map", rows)
         if self.source.weighted:
-            footprint = place_boxes(torch.zeros_like(height_map), x, y, lx, ly, torch.ones_like(z)) > 0
+            footprint = footprint_mask(height_map.shape, x, y, lx, ly)
             self._set("weight_map", rows, torch.where(footprint, weight.view(-1, 1, 1), self._get("weight_map", rows)))
         self._set("height_map", rows, place_boxes(height_map, x, y, lx, ly, z + lz))
         box = torch.stack([x, y, z, lx, ly, lz], 1)
@@ -402,13 +422,15 @@ class PackingEnv(EnvBase):
         index = position.clamp(max=state["items"].shape[1] - 1)
         items = state["items"].gather(1, index.unsqueeze(-1).expand(n, la, 3)) * ahead.unsqueeze(-1)
         height_map = state["height_map"]
+        planes = torch.empty(n, 1 + 3 * la, L, W, device=self.device)
+        torch.div(height_map, H, out=planes[:, 0])
         scale = torch.tensor(self.container, dtype=torch.float32, device=self.device)
-        planes = (items.float() / scale).view(n, 3 * la, 1, 1).expand(n, 3 * la, L, W)
+        planes[:, 1:] = (items / scale).view(n, 3 * la, 1, 1)
         observation = {
             "height_map": height_map.clone(),
             "item": items[:, 0].clone(),
             "items": items,
-            "state": torch.cat([(height_map.float() / H).unsqueeze(1), planes], 1),
+            "state": planes,
             "action_mask": state["mask"].clone(),
             "placement": state["last_placement"].clone(),
             "utilization": state["placed_volume"].float() / self._volume,
