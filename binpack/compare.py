@@ -1,0 +1,122 @@
+"""Run a list of policies over RS, CUT-1 and CUT-2 and write a Table III-style comparison.
+
+``python -m binpack.compare setting=paper policies=[dbl,best_fit] datasets=[rs,cut1,cut2]``
+evaluates each (dataset, policy) on the dataset's test file through
+:func:`binpack.evaluate.evaluate` (one folder each under ``runs_dir``; a folder with a
+``summary.json`` is reused, so an interrupted comparison resumes), then writes to ``out``:
+``table.md`` (mean #items / utilisation / decision ms p99, the published figures beside) and
+``summaries.json``.
+
+Library use:
+    >>> rows = {"dbl": {"rs": {"items_mean": 14.2, "utilization_mean": 0.61, "decision_ms_p99": 0.9}}}
+    >>> print(comparison_table(rows, ["rs"], "paper").splitlines()[2])
+    | dbl | 14.2 / 61.0% / 0.90 ms |
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from binpack.evaluate import REPO_ROOT, env_kwargs, evaluate, exit_on_bad_input, write_atomic, write_evaluation
+from binpack.published import TABLE_III, ZHAO_2021
+
+NAMES = {"rs": "RS", "cut1": "CUT-1", "cut2": "CUT-2"}
+
+
+def env_preset(dataset: str) -> dict:
+    """The ``conf/env/<dataset>.yaml`` preset as a plain dict."""
+    from omegaconf import OmegaConf
+
+    path = REPO_ROOT / "conf" / "env" / f"{dataset}.yaml"
+    if not path.exists():
+        raise ValueError(f"unknown dataset {dataset!r}; expected one of {sorted(NAMES)}")
+    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+
+
+def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_dir: Path) -> dict:
+    """{policy: {dataset: summary}}, evaluating what ``runs_dir`` does not hold yet."""
+    rows: dict = {}
+    for dataset in datasets:
+        preset = env_preset(dataset)
+        preset.update(setting)
+        for policy in policies:
+            folder = runs_dir / dataset / Path(policy).stem
+            summary_path = folder / "summary.json"
+            if summary_path.exists():
+                summary = json.loads(summary_path.read_text())
+            else:
+                summary, records = evaluate(policy, env_kwargs(preset), preset["test_file"], **eval_options)
+                write_evaluation(folder, summary, records)
+            rows.setdefault(policy, {})[dataset] = summary
+            print(
+                f"{NAMES[dataset]:6s} {policy:24s} {100 * summary['utilization_mean']:5.1f}% "
+                f"{summary['items_mean']:5.1f} items  p99 {summary['decision_ms_p99']:.2f} ms",
+                flush=True,
+            )
+    return rows
+
+
+def comparison_table(rows: dict, datasets, setting_name: str) -> str:
+    """Markdown: one row per policy, cells '#items / utilisation / decision ms p99'."""
+    header = "| method | " + " | ".join(NAMES[d] for d in datasets) + " |\n"
+    header += "|---|" + "---|" * len(datasets) + "\n"
+    lines = []
+    for policy, by_dataset in rows.items():
+        cells = []
+        for dataset in datasets:
+            s = by_dataset.get(dataset)
+            cells.append(
+                "" if s is None
+                else f"{s['items_mean']:.1f} / {100 * s['utilization_mean']:.1f}% / {s['decision_ms_p99']:.2f} ms"
+            )
+        lines.append(f"| {policy} | " + " | ".join(cells) + " |")
+    published = []
+    if setting_name == "paper":
+        for method, values in TABLE_III.items():
+            published.append(f"| {method} *(published)* | "
+                             + " | ".join(f"{values[d][0]} / {values[d][1]}%" for d in datasets) + " |")
+    elif setting_name in ("zhao", "zhao2"):
+        orientations = 1 if setting_name == "zhao" else 2
+        values = ZHAO_2021[orientations]
+        published.append(f"| Zhao et al. 2021, {orientations} orientation(s) *(published)* | "
+                         + " | ".join(_published_cell(values[d]) for d in datasets) + " |")
+        for method in ("Boundary rule (online)", "BPH (online)"):
+            values = TABLE_III[method]
+            published.append(f"| {method} *(published, Table III)* | "
+                             + " | ".join(f"{values[d][0]} / {values[d][1]}%" for d in datasets) + " |")
+    return header + "\n".join(lines + published) + "\n"
+
+
+def _published_cell(value) -> str:
+    items, utilization = value
+    return f"{utilization}%" if items is None else f"{items} / {utilization}%"
+
+
+def main() -> None:
+    import hydra
+    from omegaconf import DictConfig, OmegaConf
+
+    @hydra.main(config_path=str(REPO_ROOT / "conf"), config_name="compare", version_base="1.3")
+    def app(cfg: DictConfig) -> None:
+        with exit_on_bad_input("binpack.compare"):
+            if cfg.setting not in cfg.settings:
+                raise ValueError(f"unknown setting {cfg.setting!r}; expected one of {sorted(cfg.settings)}")
+            setting = OmegaConf.to_container(cfg.settings[cfg.setting], resolve=True)
+            rows = run_comparison(
+                list(cfg.policies), list(cfg.datasets), setting,
+                OmegaConf.to_container(cfg.eval, resolve=True), Path(cfg.runs_dir),
+            )
+        out = Path(cfg.out)
+        table = comparison_table(rows, list(cfg.datasets), cfg.setting)
+        note = (f"Setting `{cfg.setting}`: {setting}. Cells: mean #items / mean utilisation / decision ms p99 "
+                f"(batch 1, one CPU thread), {cfg.eval.num_sequences} test sequences each.\n\n")
+        write_atomic(out / "summaries.json", json.dumps(rows, indent=2) + "\n")
+        write_atomic(out / "table.md", note + table)
+        print(note + table)
+
+    app()
+
+
+if __name__ == "__main__":
+    main()
