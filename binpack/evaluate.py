@@ -286,7 +286,7 @@ def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
         return make_heuristic(spec, env, **options)
     path = resolve_path(spec)
     if path.suffix == ".pt" or path.exists():
-        from binpack.agents.checkpoint import policy_from_checkpoint
+        from binpack.checkpoint import policy_from_checkpoint
 
         return policy_from_checkpoint(path, env, **options)
     raise ValueError(f"unknown policy {spec!r}: not a heuristic ({sorted(HEURISTICS)}) nor a checkpoint file")

@@ -1,0 +1,144 @@
+"""Checkpoints: weights + config + optimiser state, written atomically, loadable as a policy.
+
+A checkpoint is a ``torch.save`` dict with ``format`` (``"binpack-checkpoint/1"``), ``env``
+(the env keywords it was trained for), ``agent`` (the agent config), ``config`` (the whole
+resolved training config), ``actor`` and ``critic`` state dicts, and for resuming ``loss``
+(target critics, temperature), ``optimizers`` and ``progress`` (frames, updates, best
+validation). :func:`export` drops the resume-only parts for shipping.
+
+Example:
+    >>> import tempfile, pathlib
+    >>> from binpack.envs import PackingEnv
+    >>> from binpack.factory import agent_dims, build_agent
+    >>> env = PackingEnv(batch_size=1, container=(4, 4, 4), items=[[[2, 2, 2]]], orientations=1)
+    >>> agent = {"name": "categorical", "channels": [8], "embedding": 16, "hidden": 16, "mask_predictor": False}
+    >>> actor, critic = build_agent(agent, agent_dims(env))
+    >>> path = pathlib.Path(tempfile.mkdtemp()) / "tiny.pt"
+    >>> save_checkpoint(path, env_config={"container": [4, 4, 4], "orientations": 1, "action_mode": "grid",
+    ...     "num_candidates": 64, "lookahead": 1}, agent=agent, config={}, actor=actor, critic=critic)
+    >>> policy_from_checkpoint(path, env)(env.reset())["action"].shape
+    torch.Size([1])
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+FORMAT = "binpack-checkpoint/1"
+# env keywords a policy's networks depend on: a mismatch cannot be evaluated
+SHAPE_KEYS = ("container", "orientations", "action_mode", "num_candidates", "lookahead")
+
+
+class CheckpointError(ValueError):
+    """A checkpoint file is missing, malformed, or built for another env."""
+
+
+def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None, optimizers=None, progress=None) -> None:
+    """Write a checkpoint through a temporary file (never a half-written one)."""
+    payload = {
+        "format": FORMAT,
+        "env": dict(env_config),
+        "agent": dict(agent),
+        "config": config,
+        "actor": actor.state_dict(),
+        "critic": critic.state_dict(),
+    }
+    if loss is not None:
+        payload["loss"] = loss.state_dict()
+    if optimizers is not None:
+        payload["optimizers"] = {name: opt.state_dict() for name, opt in optimizers.items()}
+    if progress is not None:
+        payload["progress"] = dict(progress)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    os.close(handle)
+    try:
+        torch.save(payload, temporary)
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    finally:
+        if os.path.exists(temporary):
+            os.remove(temporary)
+
+
+def load_checkpoint(path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path}: checkpoint not found")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(error).__name__}: {error})") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: not a {FORMAT} checkpoint")
+    return payload
+
+
+def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
+    """Raise :class:`CheckpointError` when ``env`` differs in a way the networks depend on."""
+    trained = payload["env"]
+    current = {
+        "container": list(env.container),
+        "orientations": env.num_orientations,
+        "action_mode": env.action_mode,
+        "num_candidates": env.num_candidates,
+        "lookahead": env.lookahead,
+    }
+    for key in SHAPE_KEYS:
+        want = list(trained[key]) if key == "container" else trained.get(key)
+        if key == "num_candidates" and current["action_mode"] != "candidates":
+            continue
+        if want != current[key]:
+            raise CheckpointError(f"{path}: built for {key}={want}, but the env has {key}={current[key]}")
+
+
+def policy_from_checkpoint(path, env, **overrides):
+    """The trained actor of a checkpoint, ready for ``env``. ``overrides`` replace fields of
+    the agent's ``diffusion`` block (e.g. ``sampler="ddim", sample_steps=5, guidance_scale=1``)."""
+    from binpack.factory import agent_dims, build_agent
+
+    payload = load_checkpoint(path)
+    check_env_compatible(payload, env, path)
+    agent = dict(payload["agent"])
+    if overrides:
+        if agent.get("name") != "diffusion":
+            raise CheckpointError(f"{path}: options {sorted(overrides)} apply to diffusion agents only")
+        unknown = set(overrides) - {"sampler", "sample_steps", "eta", "guidance_scale", "best_of", "steps"}
+        if unknown:
+            raise CheckpointError(f"unknown policy options {sorted(unknown)}")
+        agent["diffusion"] = {**agent.get("diffusion", {}), **overrides}
+    actor, critic = build_agent(agent, agent_dims(env))
+    actor.load_state_dict(payload["actor"])
+    critic.load_state_dict(payload["critic"])
+    actor.eval()
+    critic.eval()
+    return actor
+
+
+def export(source, target) -> None:
+    """Copy a checkpoint without its resume-only parts (optimisers, target critics)."""
+    payload = load_checkpoint(source)
+    for key in ("optimizers", "loss"):
+        payload.pop(key, None)
+    save_checkpoint(
+        target,
+        env_config=payload["env"],
+        agent=payload["agent"],
+        config=payload["config"],
+        actor=_StateDict(payload["actor"]),
+        critic=_StateDict(payload["critic"]),
+        progress=payload.get("progress"),
+    )
+
+
+class _StateDict:
+    def __init__(self, state):
+        self.state = state
+
+    def state_dict(self):
+        return self.state

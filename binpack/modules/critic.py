@@ -1,0 +1,98 @@
+"""The CNN critic: twin heads giving Q(s, .) for every action at once.
+
+Grid mode: a 1x1-conv head on the encoder's feature map gives one value per (orientation,
+cell), plus a linear read-out of the flat embedding for global context; the flattened
+(O, L, W) order is the env's action order. Candidates mode: an MLP scores each candidate
+from the feature map at its cell, its features and the flat embedding.
+
+Example:
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> critic = TwinQCritic(in_channels=4, container=(10, 10, 10), orientations=6)
+    >>> td = TensorDict({"state": torch.zeros(3, 4, 10, 10),
+    ...                  "action_mask": torch.ones(3, 600, dtype=torch.bool)}, batch_size=[3])
+    >>> critic(td)["action_value"].shape
+    torch.Size([3, 2, 600])
+"""
+
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torch import nn
+
+from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
+
+
+class QNetwork(nn.Module):
+    """One Q(s, .) network: its own encoder and an action head."""
+
+    def __init__(
+        self,
+        in_channels: int,
+        container: Sequence[int],
+        orientations: int,
+        action_mode: str = "grid",
+        channels: Sequence[int] = (32, 64, 64),
+        embedding: int = 256,
+        hidden: int = 128,
+    ) -> None:
+        super().__init__()
+        L, W, _ = container
+        self.container = tuple(container)
+        self.action_mode = action_mode
+        self.encoder = StateEncoder(in_channels, (L, W), channels, embedding)
+        width = self.encoder.out_channels
+        if action_mode == "grid":
+            self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
+            self.global_ = nn.Linear(embedding, orientations * L * W)
+        else:
+            self.score = nn.Sequential(
+                nn.Linear(width + 6 + embedding, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                nn.Linear(hidden, 1),
+            )
+
+    def forward(self, planes: torch.Tensor, candidates: torch.Tensor | None = None) -> torch.Tensor:
+        fmap, flat = self.encoder(planes)
+        if self.action_mode == "grid":
+            return self.local(fmap).flatten(1) + self.global_(flat)
+        per_candidate = candidate_features(fmap, candidates, self.container)
+        context = flat.unsqueeze(1).expand(-1, per_candidate.shape[1], -1)
+        return self.score(torch.cat([per_candidate, context], -1)).squeeze(-1)
+
+
+class TwinQCritic(TensorDictModuleBase):
+    """Two independent :class:`QNetwork` s reading the env's tensordict; writes
+    ``action_value`` (N, 2, A). ``mask_channels`` feeds the grid mask as extra planes."""
+
+    def __init__(
+        self,
+        in_channels: int,
+        container: Sequence[int],
+        orientations: int,
+        action_mode: str = "grid",
+        mask_channels: bool = True,
+        **network,
+    ) -> None:
+        super().__init__()
+        self.orientations = orientations
+        self.action_mode = action_mode
+        self.mask_channels = mask_channels and action_mode == "grid"
+        channels = in_channels + (orientations if self.mask_channels else 0)
+        self.q1 = QNetwork(channels, container, orientations, action_mode, **network)
+        self.q2 = QNetwork(channels, container, orientations, action_mode, **network)
+        self.in_keys = ["state", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
+        self.out_keys = ["action_value"]
+
+    def q_values(self, td: TensorDictBase) -> torch.Tensor:
+        """(N, 2, A) twin Q(s, .) for the states of ``td``."""
+        planes = encoder_input(td["state"], td["action_mask"] if self.mask_channels else None, self.orientations)
+        candidates = td["candidates"] if self.action_mode == "candidates" else None
+        return torch.stack([self.q1(planes, candidates), self.q2(planes, candidates)], 1)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        td.set("action_value", self.q_values(td))
+        return td

@@ -1,0 +1,345 @@
+"""The diffusion actor: a reverse denoising chain that generates one logit per action.
+
+Following D2SAC-style discrete diffusion policies (REFERENCE.md section 5), the chain runs
+from Gaussian noise ``x_T`` to ``x_0`` in R^A, conditioned on the state encoding; ``x_0``
+times ``logit_scale`` are the logits of a masked-softmax categorical policy (a large finite
+negative on infeasible actions, never ``-inf``). ``RANDOM`` exploration samples the chain's
+noise and the action; ``DETERMINISTIC`` runs the noise-free chain from ``x_T = 0`` and takes
+the argmax, so evaluation is reproducible and independent of the batch. Samplers: DDPM over
+all ``T`` steps (the paper's) and DDIM over a sub-sequence of ``sample_steps``; linear or
+cosine schedules; optional critic guidance (the paper's eq. 6: the reverse mean is shifted by
+``guidance_scale * sigma_t^2 * grad_x log p(y=1 | x_t)``, with log p(y=1 | x) the critic's
+expected value under softmax(x), whose gradient is ``pi * (Q - <Q>_pi)``); optional best-of-n
+(n chains, the action with the highest twin-min Q).
+
+Example:
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> actor = DiffusionActor(in_channels=4, container=(10, 10, 10), orientations=1, steps=10)
+    >>> td = TensorDict({"state": torch.zeros(2, 4, 10, 10),
+    ...                  "action_mask": torch.ones(2, 100, dtype=torch.bool)}, batch_size=[2])
+    >>> actor(td)["action"].shape
+    torch.Size([2])
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torch import nn
+from torch.nn import functional as F
+
+from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
+from binpack.modules.policy import DiscretePolicy, is_deterministic, masked_logits
+
+
+class NoiseSchedule(nn.Module):
+    """DDPM variance schedule with T steps (``"linear"`` 1e-4 .. 2e-2 scaled to T, or ``"cosine"``)."""
+
+    def __init__(self, steps: int = 100, kind: str = "linear") -> None:
+        super().__init__()
+        if steps < 1:
+            raise ValueError(f"diffusion steps must be >= 1, got {steps}")
+        if kind == "linear":
+            scale = 1000 / steps
+            betas = torch.linspace(scale * 1e-4, min(scale * 2e-2, 0.999), steps, dtype=torch.float64)
+        elif kind == "cosine":
+            s = 0.008
+            t = torch.linspace(0, steps, steps + 1, dtype=torch.float64) / steps
+            f = torch.cos((t + s) / (1 + s) * math.pi / 2) ** 2
+            betas = (1 - f[1:] / f[:-1]).clamp(max=0.999)
+        else:
+            raise ValueError(f"unknown noise schedule {kind!r}; expected 'linear' or 'cosine'")
+        alphas = 1 - betas
+        cumprod = torch.cumprod(alphas, 0)
+        previous = torch.cat([torch.ones(1, dtype=torch.float64), cumprod[:-1]])
+        self.steps = steps
+        for name, value in {
+            "betas": betas,
+            "alphas": alphas,
+            "alphas_cumprod": cumprod,
+            "alphas_cumprod_prev": previous,
+            "posterior_variance": betas * (1 - previous) / (1 - cumprod),
+            "posterior_mean_x0": betas * previous.sqrt() / (1 - cumprod),
+            "posterior_mean_xt": (1 - previous) * alphas.sqrt() / (1 - cumprod),
+        }.items():
+            self.register_buffer(name, value.float(), persistent=False)
+
+    def ddim_timesteps(self, count: int) -> list[int]:
+        """``count`` evenly spaced step indices in [0, T), descending (the DDIM sub-sequence)."""
+        count = max(1, min(count, self.steps))
+        return sorted({round(i * (self.steps - 1) / max(count - 1, 1)) for i in range(count)}, reverse=True)
+
+    def add_noise(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:
+        """Forward process q(x_t | x_0) for step indices ``t`` (N,)."""
+        a = self.alphas_cumprod[t].view(-1, *([1] * (x0.ndim - 1)))
+        return a.sqrt() * x0 + (1 - a).sqrt() * noise
+
+
+def timestep_embedding(t: torch.Tensor, dim: int) -> torch.Tensor:
+    """Sinusoidal embedding of (float) step indices, (len(t), dim)."""
+    half = dim // 2
+    frequencies = torch.exp(-math.log(10000.0) * torch.arange(half, device=t.device) / half)
+    angles = t.float().unsqueeze(1) * frequencies
+    return torch.cat([angles.sin(), angles.cos()], 1)
+
+
+class FlatDenoiser(nn.Module):
+    """epsilon(x_t, t, c) for the grid: an MLP on [x_t, emb(t), c]. The condition's and the
+    step's contributions to the first layer are computed once per chain, so a reverse step
+    costs one (A x hidden) product and two small layers."""
+
+    def __init__(self, actions: int, condition: int, hidden: int = 128, time_dim: int = 64) -> None:
+        super().__init__()
+        self.x_in = nn.Linear(actions, hidden)
+        self.c_in = nn.Linear(condition, hidden, bias=False)
+        self.t_in = nn.Sequential(nn.Linear(time_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden))
+        self.body = nn.Sequential(nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU(), nn.Linear(hidden, actions))
+        self.time_dim = time_dim
+
+    def prepare(self, condition: torch.Tensor, timesteps: torch.Tensor, extra: torch.Tensor | None = None):
+        """Per-chain constants: the condition term (N, hidden) and step terms (S, hidden)."""
+        return self.c_in(condition) + self.x_in.bias, self.t_in(timestep_embedding(timesteps, self.time_dim))
+
+    def forward(self, x: torch.Tensor, prepared, step: int) -> torch.Tensor:
+        # functional calls: at batch 1 the chain is bound by per-op overhead, not arithmetic
+        condition, times = prepared
+        hidden = F.silu(torch.addmm(condition + times[step], x, self.x_in.weight.t()))
+        second, last = self.body[1], self.body[3]
+        hidden = F.silu(torch.addmm(second.bias, hidden, second.weight.t()))
+        return torch.addmm(last.bias, hidden, last.weight.t())
+
+    def predict(self, x: torch.Tensor, condition: torch.Tensor, t: torch.Tensor, extra=None) -> torch.Tensor:
+        """epsilon for a batch of (x_t, t) pairs, ``t`` (N,) step indices (the denoising loss)."""
+        condition, times = self.prepare(condition, t, extra)
+        return self.body(x @ self.x_in.weight.t() + condition + times)
+
+
+class SetDenoiser(nn.Module):
+    """epsilon(x_t, t, c) for candidates: one shared MLP per candidate on [x_t[k], x_t[k] -
+    mean(x_t), its features, emb(t), c], so candidates are scored alike whatever their order."""
+
+    def __init__(self, features: int, condition: int, hidden: int = 128, time_dim: int = 64) -> None:
+        super().__init__()
+        self.x_in = nn.Linear(2, hidden)
+        self.e_in = nn.Linear(features, hidden, bias=False)
+        self.c_in = nn.Linear(condition, hidden, bias=False)
+        self.t_in = nn.Sequential(nn.Linear(time_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden))
+        self.body = nn.Sequential(nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU(), nn.Linear(hidden, 1))
+        self.time_dim = time_dim
+
+    def prepare(self, condition: torch.Tensor, timesteps: torch.Tensor, extra: torch.Tensor | None = None):
+        per_candidate = self.e_in(extra) + self.c_in(condition).unsqueeze(1)
+        return per_candidate, self.t_in(timestep_embedding(timesteps, self.time_dim))
+
+    def forward(self, x: torch.Tensor, prepared, step: int) -> torch.Tensor:
+        per_candidate, times = prepared
+        return self._epsilon(x, per_candidate, times[step].view(1, 1, -1))
+
+    def predict(self, x: torch.Tensor, condition: torch.Tensor, t: torch.Tensor, extra=None) -> torch.Tensor:
+        """epsilon for a batch of (x_t, t) pairs, ``t`` (N,) step indices (the denoising loss)."""
+        per_candidate, times = self.prepare(condition, t, extra)
+        return self._epsilon(x, per_candidate, times.unsqueeze(1))
+
+    def _epsilon(self, x, per_candidate, times):
+        inputs = torch.stack([x, x - x.mean(1, keepdim=True)], -1)
+        return self.body(self.x_in(inputs) + per_candidate + times).squeeze(-1)
+
+
+class DiffusionActor(DiscretePolicy):
+    """Diffusion policy over the env's discrete actions (see the module docstring).
+
+    Args:
+        in_channels: channels of the env's ``state`` planes.
+        container, orientations, action_mode, num_candidates: the env's.
+        steps: T of the noise schedule (the paper: 100); ``schedule``: linear | cosine.
+        sampler: chain used to act, ``"ddpm"`` (all T steps) or ``"ddim"`` (``sample_steps``).
+        eta: DDIM noise (0 deterministic updates, 1 DDPM-like).
+        train_sampler, train_steps: the chain run with gradients by :meth:`logits` in training.
+        guidance_scale: critic guidance weight (needs :meth:`attach_critic`); best_of: chains
+            per decision, the action with the highest Q wins (needs the critic too).
+        logit_scale: logits = logit_scale * x_0; clip: |x_0| bound of the denoised estimate.
+        mask_channels: feed the grid mask to the encoder as O extra planes.
+        mask_mode: ``"true"`` (the env's mask), ``"predicted"`` (the mask predictor's, for
+            deployment without the true mask) or ``"both"`` (true mask, plus log sigmoid of the
+            predictor's feasibility added to the logits).
+    """
+
+    def __init__(
+        self,
+        in_channels: int,
+        container: Sequence[int],
+        orientations: int,
+        action_mode: str = "grid",
+        num_candidates: int = 64,
+        channels: Sequence[int] = (32, 64, 64),
+        embedding: int = 256,
+        hidden: int = 128,
+        steps: int = 100,
+        schedule: str = "linear",
+        sampler: str = "ddpm",
+        sample_steps: int = 10,
+        eta: float = 0.0,
+        train_sampler: str = "ddim",
+        train_steps: int = 5,
+        guidance_scale: float = 0.0,
+        best_of: int = 1,
+        logit_scale: float = 10.0,
+        clip: float = 1.0,
+        mask_channels: bool = True,
+        mask_mode: str = "true",
+        mask_predictor: nn.Module | None = None,
+    ) -> None:
+        super().__init__(action_mode, mask_mode, mask_predictor)
+        for name, value in (("sampler", sampler), ("train_sampler", train_sampler)):
+            if value not in ("ddpm", "ddim"):
+                raise ValueError(f"unknown {name} {value!r}; expected 'ddpm' or 'ddim'")
+        L, W, _ = container
+        self.container = tuple(container)
+        self.orientations = orientations
+        self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
+        self.mask_channels = mask_channels and action_mode == "grid"
+        encoder_channels = in_channels + (orientations if self.mask_channels else 0)
+        self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)
+        if action_mode == "grid":
+            self.denoiser = FlatDenoiser(self.num_actions, embedding, hidden)
+        else:
+            self.denoiser = SetDenoiser(self.encoder.out_channels + 6, embedding, hidden)
+        self.schedule = NoiseSchedule(steps, schedule)
+        self.sampler, self.sample_steps, self.eta = sampler, sample_steps, eta
+        self.train_sampler, self.train_steps = train_sampler, train_steps
+        self.guidance_scale, self.best_of = guidance_scale, best_of
+        self.logit_scale, self.clip = logit_scale, clip
+        self.critic: nn.Module | None = None
+
+    def attach_critic(self, critic: nn.Module | None) -> None:
+        """The critic used by guidance and best-of-n (kept out of this module's parameters)."""
+        object.__setattr__(self, "critic", critic)
+
+    # ------------------------------------------------------------------ the chain
+    def condition(self, td: TensorDictBase):
+        """Encoder outputs: flat condition (N, E) and per-action extras (candidates mode)."""
+        mask = td["action_mask"] if self.mask_channels else None
+        fmap, flat = self.encoder(encoder_input(td["state"], mask, self.orientations))
+        extra = candidate_features(fmap, td["candidates"], self.container) if self.action_mode == "candidates" else None
+        return flat, extra
+
+    def chain(
+        self,
+        td: TensorDictBase,
+        sampler: str | None = None,
+        steps: int | None = None,
+        noise: bool = True,
+        q_values: torch.Tensor | None = None,
+        generator: torch.Generator | None = None,
+    ) -> torch.Tensor:
+        """Run the reverse chain; returns x_0 (N, A). Differentiable (no torch.no_grad here)."""
+        sampler = sampler or self.sampler
+        flat, extra = self.condition(td)
+        n, device = flat.shape[0], flat.device
+        plan = self._chain_plan(sampler, steps or self.sample_steps)
+        prepared = self.denoiser.prepare(flat, torch.tensor([p[0] for p in plan], device=device), extra)
+        shape = (n, self.num_actions)
+        x = torch.randn(shape, device=device, generator=generator) if noise else torch.zeros(shape, device=device)
+        mask = td["action_mask"]
+        guidance = self.guidance_scale if q_values is not None else 0.0
+        clip = self.clip
+        for index, (t, inv_sqrt_a, sqrt_1ma, k_x0, k_x, k_eps, sigma) in enumerate(plan):
+            epsilon = self.denoiser(x, prepared, index)
+            if sampler == "ddim" and guidance:
+                epsilon = epsilon - guidance * sqrt_1ma * self._value_gradient(x, mask, q_values)
+            x0 = torch.sub(x, epsilon, alpha=sqrt_1ma).mul(inv_sqrt_a).clamp(-clip, clip)
+            if sampler == "ddpm":
+                # posterior mean k_x0 * x0 + k_x * x, variance sigma^2 (the paper's eq. 4)
+                mean = torch.add(x0 * k_x0, x, alpha=k_x)
+                if guidance:
+                    mean = mean + (guidance * sigma**2) * self._value_gradient(x, mask, q_values)
+                x = mean
+            else:
+                # DDIM: x_prev = sqrt(a_prev) x0 + k_eps * epsilon(x0), epsilon re-derived from x0
+                epsilon = torch.sub(x, x0, alpha=1.0 / inv_sqrt_a).mul(1.0 / sqrt_1ma)
+                x = torch.add(x0 * k_x0, epsilon, alpha=k_eps)
+            if noise and sigma > 0:
+                x = x + sigma * torch.randn(shape, device=device, generator=generator)
+        return x
+
+    def _chain_plan(self, sampler: str, steps: int) -> list[tuple]:
+        """Per reverse step, as Python floats: (t, 1/sqrt(a_t), sqrt(1-a_t), k_x0, k_x, k_eps,
+        sigma) -- cached, so a step costs no schedule indexing."""
+        key = (sampler, steps if sampler == "ddim" else None, self.eta)
+        cache = self.__dict__.setdefault("_plans", {})
+        if key not in cache:
+            schedule = self.schedule
+            timesteps = list(range(schedule.steps - 1, -1, -1)) if sampler == "ddpm" else schedule.ddim_timesteps(steps)
+            plan = []
+            for index, t in enumerate(timesteps):
+                a_t = float(schedule.alphas_cumprod[t])
+                row = [t, 1 / math.sqrt(a_t), math.sqrt(1 - a_t)]
+                if sampler == "ddpm":
+                    sigma = math.sqrt(float(schedule.posterior_variance[t])) if t > 0 else 0.0
+                    row += [float(schedule.posterior_mean_x0[t]), float(schedule.posterior_mean_xt[t]), 0.0, sigma]
+                else:
+                    a_prev = float(schedule.alphas_cumprod[timesteps[index + 1]]) if index + 1 < len(timesteps) else 1.0
+                    last = index + 1 == len(timesteps)
+                    sigma = 0.0 if last else self.eta * math.sqrt(max((1 - a_prev) / (1 - a_t) * (1 - a_t / a_prev), 0.0))
+                    row += [math.sqrt(a_prev), 0.0, math.sqrt(max(1 - a_prev - sigma**2, 0.0)), sigma]
+                plan.append(tuple(row))
+            cache[key] = plan
+        return cache[key]
+
+    def _value_gradient(self, x: torch.Tensor, mask: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor:
+        """grad_x of E_{softmax(x)}[Q]: pi * (Q - <Q>_pi), on the feasible actions."""
+        pi = torch.softmax(masked_logits(x * self.logit_scale, mask), -1)
+        return pi * (q_values - (pi * q_values).sum(-1, keepdim=True))
+
+    def features(self, td: TensorDictBase) -> torch.Tensor:
+        return self.condition(td)[0]
+
+    def denoising_loss(self, td: TensorDictBase, x0: torch.Tensor) -> torch.Tensor:
+        """The DDPM epsilon-prediction loss for targets ``x0`` (N, A) at random steps."""
+        flat, extra = self.condition(td)
+        t = torch.randint(0, self.schedule.steps, (x0.shape[0],), device=x0.device)
+        noise = torch.randn_like(x0)
+        noisy = self.schedule.add_noise(x0, t, noise)
+        return F.mse_loss(self.denoiser.predict(noisy, flat, t, extra), noise)
+
+    def logits(self, td: TensorDictBase, sampler: str | None = None, steps: int | None = None,
+               noise: bool = True, q_values: torch.Tensor | None = None) -> torch.Tensor:
+        """Masked logits of the policy; by default the training chain, with gradients."""
+        x0 = self.chain(td, sampler or self.train_sampler, steps or self.train_steps, noise, q_values)
+        return self.apply_mask(x0 * self.logit_scale, td)
+
+    def forward(self, td: TensorDictBase) -> TensorDictBase:
+        deterministic = is_deterministic()
+        q_values = None
+        if self.critic is not None and (self.guidance_scale or self.best_of > 1):
+            q_values = self.critic_values(td)
+        chains = self.best_of if self.critic is not None else 1
+        if chains == 1:
+            return self.act(td, self.logits(td, self.sampler, self.sample_steps, not deterministic, q_values))
+        n = td.shape[0]
+        expanded = td.select(*self.in_keys).unsqueeze(1).expand(n, chains).reshape(-1)
+        q_repeated = q_values.repeat_interleave(chains, 0)
+        logits = self.logits(expanded, self.sampler, self.sample_steps, True, q_repeated)
+        action = logits.argmax(-1) if deterministic else torch.distributions.Categorical(logits=logits).sample()
+        best = q_repeated.gather(1, action.unsqueeze(1)).view(n, chains).argmax(1)
+        rows = torch.arange(n, device=best.device) * chains + best
+        return self.act_with(td, logits[rows], action[rows])
+
+    def act_with(self, td: TensorDictBase, logits: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
+        td.set("action", action)
+        td.set("logits", logits)
+        td.set("action_log_prob", torch.log_softmax(logits, -1).gather(1, action.unsqueeze(1)).squeeze(1))
+        return td
+
+    def critic_values(self, td: TensorDictBase) -> torch.Tensor:
+        """Twin-min Q(s, .) of the attached critic, standardised over the feasible actions."""
+        q = self.critic.q_values(td).min(1).values
+        mask = td["action_mask"]
+        count = mask.sum(-1, keepdim=True).clamp(min=1)
+        mean = (q * mask).sum(-1, keepdim=True) / count
+        std = (((q - mean) ** 2) * mask).sum(-1, keepdim=True).div(count).sqrt().clamp(min=1e-6)
+        return ((q - mean) / std) * mask

@@ -1,0 +1,133 @@
+"""Discrete soft actor-critic for masked packing actions, with diffusion-chain gradients.
+
+:class:`PackingSACLoss` (a TorchRL ``LossModule``) returns
+
+* ``loss_qvalue``: twin critics against the soft target
+  ``r + gamma (1 - terminated) sum_a' pi(a'|s') (min Q_target(s', a') - alpha log pi(a'|s'))``,
+  the sum over feasible actions only (pi is 0 elsewhere);
+* ``loss_actor``: ``sum_a pi(a|s) (alpha log pi(a|s) - min Q(s, a))``, the gradient going
+  through the actor's reverse chain (``actor.train_steps`` steps);
+* ``loss_alpha``: automatic temperature, the target entropy ``target_entropy_ratio *
+  log(#feasible actions)`` per state;
+* ``loss_mask``: BCE of the feasibility-mask predictor against the true mask;
+* ``loss_denoise`` (weight ``denoise_weight``, 0 = off): the DDPM loss on replay actions,
+  each encoded as a logit vector (+1 on the action, -1 elsewhere).
+
+Everything is finite for any mask, a state with one feasible action included: infeasible
+logits sit at a finite -1e9 and their log-probabilities are zeroed before any product.
+Target critics follow ``SoftUpdate``.
+
+Example:
+    >>> import torch
+    >>> from tensordict import TensorDict
+    >>> from binpack.modules import DiffusionActor, TwinQCritic
+    >>> actor = DiffusionActor(4, (4, 4, 4), 1, steps=5, train_steps=2)
+    >>> loss = PackingSACLoss(actor, TwinQCritic(4, (4, 4, 4), 1))
+    >>> mask = torch.zeros(3, 16, dtype=torch.bool); mask[:, 0] = True
+    >>> obs = {"state": torch.rand(3, 4, 4, 4), "action_mask": mask}
+    >>> batch = TensorDict({**obs, "action": torch.zeros(3, dtype=torch.long),
+    ...     "next": {**obs, "reward": torch.ones(3, 1), "terminated": torch.zeros(3, 1, dtype=torch.bool)}},
+    ...     batch_size=[3])
+    >>> losses = loss(batch)
+    >>> all(torch.isfinite(v).all() for v in losses.values())
+    True
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictParams
+from torch import nn
+from torch.nn import functional as F
+from torchrl.objectives import LossModule
+
+
+class PackingSACLoss(LossModule):
+    """See the module docstring. ``actor``: a :class:`~binpack.modules.DiscretePolicy`;
+    ``critic``: a :class:`~binpack.modules.TwinQCritic`."""
+
+    qvalue_network: nn.Module
+    qvalue_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor: nn.Module,
+        critic: nn.Module,
+        gamma: float = 0.99,
+        alpha_init: float = 0.1,
+        target_entropy_ratio: float = 0.3,
+        mask_weight: float = 1.0,
+        denoise_weight: float = 0.0,
+        min_alpha: float = 1e-4,
+        max_alpha: float = 10.0,
+    ) -> None:
+        super().__init__()
+        self.actor = actor
+        self.convert_to_functional(critic, "qvalue_network", create_target_params=True)
+        self.gamma = gamma
+        self.target_entropy_ratio = target_entropy_ratio
+        self.mask_weight = mask_weight if getattr(actor, "mask_predictor", None) is not None else 0.0
+        self.denoise_weight = denoise_weight if hasattr(actor, "denoising_loss") else 0.0
+        self.log_alpha = nn.Parameter(torch.tensor(math.log(alpha_init)))
+        self.log_alpha_bounds = (math.log(min_alpha), math.log(max_alpha))
+
+    @property
+    def alpha(self) -> torch.Tensor:
+        return self.log_alpha.detach().clamp(*self.log_alpha_bounds).exp()
+
+    def _observation(self, td: TensorDictBase) -> TensorDictBase:
+        return td.select(*self.actor.in_keys)
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        observation = self._observation(tensordict)
+        following = self._observation(tensordict["next"])
+        mask = observation["action_mask"]
+        alpha = self.alpha
+
+        with torch.no_grad():
+            next_log_p = torch.log_softmax(self.actor.logits(following), -1)
+            next_mask = following["action_mask"]
+            next_log_p = next_log_p.masked_fill(~next_mask, 0.0)
+            with self.target_qvalue_network_params.to_module(self.qvalue_network):
+                next_q = self.qvalue_network.q_values(following).min(1).values
+            next_value = (next_log_p.exp() * next_mask * (next_q - alpha * next_log_p)).sum(-1)
+            reward = tensordict["next", "reward"].view(-1)
+            ongoing = (~tensordict["next", "terminated"]).view(-1).float()
+            target = reward + self.gamma * ongoing * next_value
+
+        q = self.qvalue_network.q_values(observation)
+        action = tensordict["action"].view(-1, 1, 1).expand(-1, q.shape[1], 1)
+        q_taken = q.gather(2, action).squeeze(2)
+        loss_qvalue = 0.5 * (q_taken - target.unsqueeze(1)).pow(2).sum(1).mean()
+
+        logits = self.actor.logits(observation)
+        log_p = torch.log_softmax(logits, -1).masked_fill(~mask, 0.0)
+        p = log_p.exp() * mask
+        q_min = q.detach().min(1).values.masked_fill(~mask, 0.0)
+        loss_actor = (p * (alpha * log_p - q_min)).sum(-1).mean()
+        entropy = -(p * log_p).sum(-1)
+        target_entropy = self.target_entropy_ratio * mask.sum(-1).float().log()
+        log_alpha = self.log_alpha.clamp(*self.log_alpha_bounds)
+        loss_alpha = -(log_alpha * (target_entropy - entropy).detach()).mean()
+
+        out = {
+            "loss_qvalue": loss_qvalue,
+            "loss_actor": loss_actor,
+            "loss_alpha": loss_alpha,
+            "alpha": alpha,
+            "entropy": entropy.detach().mean(),
+            "q_taken": q_taken.detach().mean(),
+            "target_value": target.mean(),
+        }
+        if self.mask_weight:
+            feasibility = self.actor.mask_predictor(self.actor.features(observation))
+            out["loss_mask"] = self.mask_weight * F.binary_cross_entropy_with_logits(feasibility, mask.float())
+        if self.denoise_weight:
+            x0 = torch.full(mask.shape, -1.0, device=mask.device)
+            x0.scatter_(1, tensordict["action"].view(-1, 1), 1.0)
+            out["loss_denoise"] = self.denoise_weight * self.actor.denoising_loss(observation, x0)
+        return TensorDict(out, batch_size=[])

@@ -1,0 +1,21 @@
+# The paper's actor: a diffusion model whose reverse chain yields one logit per action.
+name: diffusion
+channels: [32, 64, 64]      # encoder conv widths (3x3)
+embedding: 256              # flat state embedding
+hidden: 128                 # denoiser / head width
+critic_hidden: 128
+mask_channels: true         # feed the grid mask to the encoders as O extra planes
+mask_predictor: true        # the paper's feasibility-mask MLP (BCE against the true mask)
+mask_mode: "true"           # true | predicted | both
+diffusion:
+  steps: 100                # T of the noise schedule (the paper: 100)
+  schedule: linear          # linear | cosine
+  sampler: ddpm             # chain used to act: ddpm (all T steps) | ddim (sample_steps)
+  sample_steps: 10
+  eta: 0.0
+  train_sampler: ddim       # chain run with gradients in the actor loss
+  train_steps: 5
+  guidance_scale: 0.0       # critic guidance (the paper's eq. 6)
+  best_of: 1
+  logit_scale: 10.0
+  clip: 1.0

@@ -1,0 +1,7 @@
+# Discrete SAC with twin-min critics over feasible actions (binpack.objectives.PackingSACLoss).
+gamma: 0.99                 # the paper's Table II
+alpha_init: 0.1
+target_entropy_ratio: 0.3   # target entropy = ratio * log(#feasible actions)
+mask_weight: 1.0            # BCE of the mask predictor
+denoise_weight: 0.0         # DDPM loss on replay actions (diffusion agent; 0 = off)
+tau: 0.005                  # SoftUpdate of the target critics

@@ -1,0 +1,1 @@
+size: 10000                 # the paper's Table II

@@ -1,0 +1,35 @@
+# python -m binpack.train [env=rs|cut1|cut2] [agent=diffusion|categorical] [overrides]
+defaults:
+  - env: rs
+  - agent: diffusion
+  - loss: sac
+  - optim: paper
+  - collector: default
+  - replay: default
+  - logger: default
+  - _self_
+
+env:
+  reward_scale: 10.0        # as Zhao et al.: returns of order 10 condition the critics well
+
+seed: 0
+threads: 2                  # torch threads of the learner
+resume: true                # continue from the run folder's checkpoint.pt when present
+validation:
+  every_frames: 20000
+  num_sequences: 100        # generated with the training generator at a held-out seed
+  seed: 7777
+checkpoint:
+  every_updates: 1000
+final_evaluation:
+  num_sequences: 0          # > 0: evaluate the final policy on the env's test file
+  latency_decisions: 200
+
+hydra:
+  run:
+    dir: outputs/train/${env.dataset}-${agent.name}-${now:%Y%m%d-%H%M%S}
+  sweep:
+    dir: multirun/${now:%Y%m%d-%H%M%S}
+    subdir: ${hydra.job.override_dirname}
+  job:
+    chdir: false
