@@ -62,7 +62,7 @@ class CategoricalActor(DiscretePolicy):
     def features(self, td: TensorDictBase) -> torch.Tensor:
         return self._encode(td)[1]
 
-    def logits(self, td: TensorDictBase, **unused) -> torch.Tensor:
+    def logits_and_features(self, td: TensorDictBase, **unused):
         fmap, flat = self._encode(td)
         if self.action_mode == "grid":
             raw = self.local(fmap).flatten(1) + self.global_(flat)
@@ -70,4 +70,4 @@ class CategoricalActor(DiscretePolicy):
             per_candidate = candidate_features(fmap, td["candidates"], self.container)
             context = flat.unsqueeze(1).expand(-1, per_candidate.shape[1], -1)
             raw = self.score(torch.cat([per_candidate, context], -1)).squeeze(-1)
-        return self.apply_mask(raw, td, flat)
+        return self.apply_mask(raw, td, flat), flat

@@ -235,10 +235,12 @@ class DiffusionActor(DiscretePolicy):
         noise: bool = True,
         q_values: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
+        condition: tuple | None = None,
     ) -> torch.Tensor:
-        """Run the reverse chain; returns x_0 (N, A). Differentiable (no torch.no_grad here)."""
+        """Run the reverse chain; returns x_0 (N, A). Differentiable (no torch.no_grad here).
+        ``condition``: the output of :meth:`condition` when already computed."""
         sampler = sampler or self.sampler
-        flat, extra = self.condition(td)
+        flat, extra = self.condition(td) if condition is None else condition
         n, device = flat.shape[0], flat.device
         plan = self._chain_plan(sampler, steps or self.sample_steps)
         prepared = self.denoiser.prepare(flat, torch.tensor([p[0] for p in plan], device=device), extra)
@@ -306,11 +308,14 @@ class DiffusionActor(DiscretePolicy):
         noisy = self.schedule.add_noise(x0, t, noise)
         return F.mse_loss(self.denoiser.predict(noisy, flat, t, extra), noise)
 
-    def logits(self, td: TensorDictBase, sampler: str | None = None, steps: int | None = None,
-               noise: bool = True, q_values: torch.Tensor | None = None) -> torch.Tensor:
-        """Masked logits of the policy; by default the training chain, with gradients."""
-        x0 = self.chain(td, sampler or self.train_sampler, steps or self.train_steps, noise, q_values)
-        return self.apply_mask(x0 * self.logit_scale, td)
+    def logits_and_features(self, td: TensorDictBase, sampler: str | None = None, steps: int | None = None,
+                            noise: bool = True, q_values: torch.Tensor | None = None):
+        """Masked logits of the policy (by default the training chain, with gradients) and the
+        flat state embedding they were conditioned on."""
+        condition = self.condition(td)
+        x0 = self.chain(td, sampler or self.train_sampler, steps or self.train_steps, noise, q_values,
+                        condition=condition)
+        return self.apply_mask(x0 * self.logit_scale, td, condition[0]), condition[0]
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         deterministic = is_deterministic()

@@ -46,8 +46,12 @@ class DiscretePolicy(TensorDictModuleBase):
         self.in_keys = ["state", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
         self.out_keys = ["action", "logits", "action_log_prob"]
 
-    def logits(self, td: TensorDictBase, **chain) -> torch.Tensor:
+    def logits_and_features(self, td: TensorDictBase, **chain) -> tuple[torch.Tensor, torch.Tensor]:
+        """Masked logits (N, A) and the flat state embedding (N, E) they came from."""
         raise NotImplementedError
+
+    def logits(self, td: TensorDictBase, *chain, **options) -> torch.Tensor:
+        return self.logits_and_features(td, *chain, **options)[0]
 
     def features(self, td: TensorDictBase) -> torch.Tensor:
         """The flat state embedding (N, E) the mask predictor reads."""

@@ -104,7 +104,7 @@ class PackingSACLoss(LossModule):
         q_taken = q.gather(2, action).squeeze(2)
         loss_qvalue = 0.5 * (q_taken - target.unsqueeze(1)).pow(2).sum(1).mean()
 
-        logits = self.actor.logits(observation)
+        logits, features = self.actor.logits_and_features(observation)
         log_p = torch.log_softmax(logits, -1).masked_fill(~mask, 0.0)
         p = log_p.exp() * mask
         q_min = q.detach().min(1).values.masked_fill(~mask, 0.0)
@@ -124,7 +124,7 @@ class PackingSACLoss(LossModule):
             "target_value": target.mean(),
         }
         if self.mask_weight:
-            feasibility = self.actor.mask_predictor(self.actor.features(observation))
+            feasibility = self.actor.mask_predictor(features)
             out["loss_mask"] = self.mask_weight * F.binary_cross_entropy_with_logits(feasibility, mask.float())
         if self.denoise_weight:
             x0 = torch.full(mask.shape, -1.0, device=mask.device)
