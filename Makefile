@@ -20,7 +20,7 @@ test: install
 	$(PY) -m pytest -n 2 --dist loadgroup
 
 demo: install
-	$(PY) -m binpack.evaluate policy=best_fit env=rs eval.num_sequences=200 eval.out=outputs/demo
+	$(PY) -m binpack.demo
 
 bench: bench-env bench-physics bench-agent
 

@@ -10,7 +10,7 @@ Example:
     >>> cfg = OmegaConf.create({"env": {"items": "rs", "container": [10, 10, 10], "orientations": 2,
     ...     "support": "zhao", "action_mode": "grid"},
     ...     "agent": {"name": "categorical", "channels": [16], "embedding": 32, "hidden": 32,
-    ...               "critic_hidden": 32, "mask_channels": True, "mask_predictor": False, "mask_mode": "true"}})
+    ...               "critic_hidden": 32, "planes": ["mask"], "mask_predictor": False, "mask_mode": "true"}})
     >>> env = make_env(cfg, batch_size=2)
     >>> actor, critic = make_agent(cfg, env)
     >>> actor(env.reset())["action"].shape
@@ -30,7 +30,7 @@ from binpack.modules import CategoricalActor, DiffusionActor, MaskPredictor, Twi
 from binpack.objectives import PackingSACLoss
 
 AGENTS = ("diffusion", "categorical")
-STORED_KEYS = ("state", "action_mask", "candidates")
+STORED_KEYS = ("state", "action_mask", "candidates", "height_map", "item")
 
 
 def _plain(cfg: Any) -> Any:
@@ -84,7 +84,7 @@ def build_agent(agent_cfg: dict, dims: dict) -> tuple[torch.nn.Module, torch.nn.
         channels=channels,
         embedding=embedding,
         hidden=agent_cfg.get("hidden", 128),
-        mask_channels=agent_cfg.get("mask_channels", True),
+        planes=tuple(agent_cfg.get("planes", ("mask",))),
         mask_mode=str(agent_cfg.get("mask_mode", "true")),
         mask_predictor=predictor,
     )
@@ -97,7 +97,7 @@ def build_agent(agent_cfg: dict, dims: dict) -> tuple[torch.nn.Module, torch.nn.
         dims["container"],
         dims["orientations"],
         dims["action_mode"],
-        mask_channels=agent_cfg.get("mask_channels", True),
+        planes=tuple(agent_cfg.get("planes", ("mask",))),
         channels=channels,
         embedding=embedding,
         hidden=agent_cfg.get("critic_hidden", 128),

@@ -18,6 +18,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
+from binpack.modules.critic import input_keys, make_planes
 from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
 from binpack.modules.policy import DiscretePolicy
 
@@ -36,7 +37,7 @@ class CategoricalActor(DiscretePolicy):
         channels: Sequence[int] = (32, 64, 64),
         embedding: int = 256,
         hidden: int = 256,
-        mask_channels: bool = True,
+        planes: Sequence[str] = ("mask",),
         mask_mode: str = "true",
         mask_predictor: nn.Module | None = None,
     ) -> None:
@@ -45,8 +46,9 @@ class CategoricalActor(DiscretePolicy):
         self.container = tuple(container)
         self.orientations = orientations
         self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
-        self.mask_channels = mask_channels and action_mode == "grid"
-        encoder_channels = in_channels + (orientations if self.mask_channels else 0)
+        self.planes = make_planes(container, orientations, action_mode, planes)
+        self.in_keys = input_keys(action_mode, self.planes)
+        encoder_channels = in_channels + (self.planes.channels if self.planes is not None else 0)
         self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)
         width = self.encoder.out_channels
         if action_mode == "grid":
@@ -56,8 +58,7 @@ class CategoricalActor(DiscretePolicy):
             self.score = nn.Sequential(nn.Linear(width + 6 + embedding, hidden), nn.ReLU(), nn.Linear(hidden, 1))
 
     def _encode(self, td: TensorDictBase):
-        mask = td["action_mask"] if self.mask_channels else None
-        return self.encoder(encoder_input(td["state"], mask, self.orientations))
+        return self.encoder(encoder_input(td, self.planes))
 
     def features(self, td: TensorDictBase) -> torch.Tensor:
         return self._encode(td)[1]

@@ -25,6 +25,21 @@ from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
 from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
+from binpack.modules.features import PlacementPlanes
+
+
+def make_planes(container, orientations: int, action_mode: str, names) -> PlacementPlanes | None:
+    """The placement planes an encoder reads (None when there are none). The ``mask`` plane
+    exists in grid mode only (in candidates mode the mask is per candidate) and is skipped."""
+    names = tuple(n for n in (names or ()) if action_mode == "grid" or n != "mask")
+    if not names:
+        return None
+    return PlacementPlanes(container, orientations, names, grid_mask=action_mode == "grid")
+
+
+def input_keys(action_mode: str, planes: PlacementPlanes | None) -> list[str]:
+    keys = ["state", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
+    return keys + [k for k in (planes.in_keys if planes is not None else []) if k not in keys]
 
 
 class QNetwork(nn.Module):
@@ -66,7 +81,8 @@ class QNetwork(nn.Module):
 
 class TwinQCritic(TensorDictModuleBase):
     """Two independent :class:`QNetwork` s reading the env's tensordict; writes
-    ``action_value`` (N, 2, A). ``mask_channels`` feeds the grid mask as extra planes."""
+    ``action_value`` (N, 2, A). ``planes``: placement feature planes fed to the encoders
+    (:mod:`binpack.modules.features`)."""
 
     def __init__(
         self,
@@ -74,22 +90,22 @@ class TwinQCritic(TensorDictModuleBase):
         container: Sequence[int],
         orientations: int,
         action_mode: str = "grid",
-        mask_channels: bool = True,
+        planes: Sequence[str] = ("mask",),
         **network,
     ) -> None:
         super().__init__()
         self.orientations = orientations
         self.action_mode = action_mode
-        self.mask_channels = mask_channels and action_mode == "grid"
-        channels = in_channels + (orientations if self.mask_channels else 0)
+        self.planes = make_planes(container, orientations, action_mode, planes)
+        channels = in_channels + (self.planes.channels if self.planes is not None else 0)
         self.q1 = QNetwork(channels, container, orientations, action_mode, **network)
         self.q2 = QNetwork(channels, container, orientations, action_mode, **network)
-        self.in_keys = ["state", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
+        self.in_keys = input_keys(action_mode, self.planes)
         self.out_keys = ["action_value"]
 
     def q_values(self, td: TensorDictBase) -> torch.Tensor:
         """(N, 2, A) twin Q(s, .) for the states of ``td``."""
-        planes = encoder_input(td["state"], td["action_mask"] if self.mask_channels else None, self.orientations)
+        planes = encoder_input(td, self.planes)
         candidates = td["candidates"] if self.action_mode == "candidates" else None
         return torch.stack([self.q1(planes, candidates), self.q2(planes, candidates)], 1)
 

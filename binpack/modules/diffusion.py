@@ -32,6 +32,7 @@ from tensordict import TensorDictBase
 from torch import nn
 from torch.nn import functional as F
 
+from binpack.modules.critic import input_keys, make_planes
 from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
 from binpack.modules.policy import DiscretePolicy, is_deterministic, masked_logits
 
@@ -162,7 +163,7 @@ class DiffusionActor(DiscretePolicy):
         guidance_scale: critic guidance weight (needs :meth:`attach_critic`); best_of: chains
             per decision, the action with the highest Q wins (needs the critic too).
         logit_scale: logits = logit_scale * x_0; clip: |x_0| bound of the denoised estimate.
-        mask_channels: feed the grid mask to the encoder as O extra planes.
+        planes: placement feature planes fed to the encoder (:mod:`binpack.modules.features`).
         mask_mode: ``"true"`` (the env's mask), ``"predicted"`` (the mask predictor's, for
             deployment without the true mask) or ``"both"`` (true mask, plus log sigmoid of the
             predictor's feasibility added to the logits).
@@ -189,7 +190,7 @@ class DiffusionActor(DiscretePolicy):
         best_of: int = 1,
         logit_scale: float = 10.0,
         clip: float = 1.0,
-        mask_channels: bool = True,
+        planes: Sequence[str] = ("mask",),
         mask_mode: str = "true",
         mask_predictor: nn.Module | None = None,
     ) -> None:
@@ -201,8 +202,9 @@ class DiffusionActor(DiscretePolicy):
         self.container = tuple(container)
         self.orientations = orientations
         self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
-        self.mask_channels = mask_channels and action_mode == "grid"
-        encoder_channels = in_channels + (orientations if self.mask_channels else 0)
+        self.planes = make_planes(container, orientations, action_mode, planes)
+        self.in_keys = input_keys(action_mode, self.planes)
+        encoder_channels = in_channels + (self.planes.channels if self.planes is not None else 0)
         self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)
         if action_mode == "grid":
             self.denoiser = FlatDenoiser(self.num_actions, embedding, hidden)
@@ -222,8 +224,7 @@ class DiffusionActor(DiscretePolicy):
     # ------------------------------------------------------------------ the chain
     def condition(self, td: TensorDictBase):
         """Encoder outputs: flat condition (N, E) and per-action extras (candidates mode)."""
-        mask = td["action_mask"] if self.mask_channels else None
-        fmap, flat = self.encoder(encoder_input(td["state"], mask, self.orientations))
+        fmap, flat = self.encoder(encoder_input(td, self.planes))
         extra = candidate_features(fmap, td["candidates"], self.container) if self.action_mode == "candidates" else None
         return flat, extra
 

@@ -1,9 +1,9 @@
 """The CNN state encoder over the paper's L x W planes, and per-action features.
 
 Input: ``state`` (N, C, L, W), the height map / H and the item sizes broadcast (the env's
-``state`` key); optionally the feasibility mask as O more channels (``mask_channels``, grid
-mode: the mask is (N, O * L * W)). Output: a feature map (N, channels[-1], L, W) and a flat
-embedding (N, embedding).
+``state`` key), optionally followed by placement planes (the feasibility mask and more, per
+orientation: :mod:`binpack.modules.features`). Output: a feature map (N, channels[-1], L, W)
+and a flat embedding (N, embedding).
 
 Example:
     >>> import torch
@@ -52,12 +52,12 @@ class StateEncoder(nn.Module):
         return fmap, self.flat(fmap)
 
 
-def encoder_input(state: torch.Tensor, mask: torch.Tensor | None, orientations: int) -> torch.Tensor:
-    """The encoder's planes: the env ``state`` and, when given, the grid mask as O channels."""
-    if mask is None:
-        return state
-    n, _, L, W = state.shape
-    return torch.cat([state, mask.view(n, orientations, L, W).to(state.dtype)], 1)
+def encoder_input(td, planes: nn.Module | None) -> torch.Tensor:
+    """The encoder's input: the env ``state`` and, when given, the placement planes
+    (:class:`~binpack.modules.features.PlacementPlanes`)."""
+    if planes is None:
+        return td["state"]
+    return torch.cat([td["state"], planes(td)], 1)
 
 
 def candidate_features(

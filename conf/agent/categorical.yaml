@@ -4,6 +4,6 @@ channels: [32, 64, 64]
 embedding: 256
 hidden: 128
 critic_hidden: 128
-mask_channels: true
+planes: [mask]             # per-orientation placement planes for the encoders: mask, height, contact, waste
 mask_predictor: true
 mask_mode: "true"

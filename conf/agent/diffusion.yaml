@@ -4,7 +4,7 @@ channels: [32, 64, 64]      # encoder conv widths (3x3)
 embedding: 256              # flat state embedding
 hidden: 128                 # denoiser / head width
 critic_hidden: 128
-mask_channels: true         # feed the grid mask to the encoders as O extra planes
+planes: [mask]             # per-orientation placement planes for the encoders: mask, height, contact, waste
 mask_predictor: true        # the paper's feasibility-mask MLP (BCE against the true mask)
 mask_mode: "true"           # true | predicted | both
 diffusion:
