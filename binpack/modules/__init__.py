@@ -7,7 +7,8 @@ Each is importable alone and speaks TensorDict (reads the env's ``state``, ``act
 from binpack.modules.categorical import CategoricalActor
 from binpack.modules.critic import QNetwork, TwinQCritic
 from binpack.modules.diffusion import DiffusionActor, NoiseSchedule
-from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
+from binpack.modules.encoder import Observation, StateEncoder, candidate_features, prepare_observation
+from binpack.modules.features import PLANES, PlacementPlanes
 from binpack.modules.exploration import RandomWarmup
 from binpack.modules.policy import MASKED_LOGIT, DiscretePolicy, MaskPredictor, masked_logits
 
@@ -22,7 +23,10 @@ __all__ = [
     "RandomWarmup",
     "StateEncoder",
     "TwinQCritic",
+    "Observation",
+    "PLANES",
+    "PlacementPlanes",
     "candidate_features",
-    "encoder_input",
+    "prepare_observation",
     "masked_logits",
 ]

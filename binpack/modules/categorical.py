@@ -19,7 +19,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from binpack.modules.critic import input_keys, make_planes
-from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
+from binpack.modules.encoder import StateEncoder, candidate_features, prepare_observation
 from binpack.modules.policy import DiscretePolicy
 
 
@@ -51,24 +51,26 @@ class CategoricalActor(DiscretePolicy):
         encoder_channels = in_channels + (self.planes.channels if self.planes is not None else 0)
         self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)
         width = self.encoder.out_channels
+        extra = len(self.planes.names) if self.planes is not None else 0
         if action_mode == "grid":
             self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
             self.global_ = nn.Linear(embedding, self.num_actions)
         else:
-            self.score = nn.Sequential(nn.Linear(width + 6 + embedding, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+            self.score = nn.Sequential(nn.Linear(width + 6 + extra + embedding, hidden), nn.ReLU(), nn.Linear(hidden, 1))
 
     def _encode(self, td: TensorDictBase):
-        return self.encoder(encoder_input(td, self.planes))
+        observation = prepare_observation(td, self.planes, self.action_mode, self.orientations)
+        return (*self.encoder(observation.planes), observation)
 
     def features(self, td: TensorDictBase) -> torch.Tensor:
         return self._encode(td)[1]
 
     def logits_and_features(self, td: TensorDictBase, **unused):
-        fmap, flat = self._encode(td)
+        fmap, flat, observation = self._encode(td)
         if self.action_mode == "grid":
             raw = self.local(fmap).flatten(1) + self.global_(flat)
         else:
-            per_candidate = candidate_features(fmap, td["candidates"], self.container)
+            per_candidate = candidate_features(fmap, observation, self.container)
             context = flat.unsqueeze(1).expand(-1, per_candidate.shape[1], -1)
             raw = self.score(torch.cat([per_candidate, context], -1)).squeeze(-1)
         return self.apply_mask(raw, td, flat), flat

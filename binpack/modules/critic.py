@@ -24,7 +24,7 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
+from binpack.modules.encoder import Observation, StateEncoder, candidate_features, prepare_observation
 from binpack.modules.features import PlacementPlanes
 
 
@@ -39,7 +39,10 @@ def make_planes(container, orientations: int, action_mode: str, names) -> Placem
 
 def input_keys(action_mode: str, planes: PlacementPlanes | None) -> list[str]:
     keys = ["state", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
-    return keys + [k for k in (planes.in_keys if planes is not None else []) if k not in keys]
+    needed = list(planes.in_keys if planes is not None else [])
+    if planes is not None and action_mode == "candidates":
+        needed.append("item")
+    return keys + [k for k in dict.fromkeys(needed) if k not in keys]
 
 
 class QNetwork(nn.Module):
@@ -54,6 +57,7 @@ class QNetwork(nn.Module):
         channels: Sequence[int] = (32, 64, 64),
         embedding: int = 256,
         hidden: int = 128,
+        candidate_extra: int = 0,
     ) -> None:
         super().__init__()
         L, W, _ = container
@@ -66,15 +70,15 @@ class QNetwork(nn.Module):
             self.global_ = nn.Linear(embedding, orientations * L * W)
         else:
             self.score = nn.Sequential(
-                nn.Linear(width + 6 + embedding, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
+                nn.Linear(width + 6 + candidate_extra + embedding, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
                 nn.Linear(hidden, 1),
             )
 
-    def forward(self, planes: torch.Tensor, candidates: torch.Tensor | None = None) -> torch.Tensor:
-        fmap, flat = self.encoder(planes)
+    def forward(self, observation: Observation) -> torch.Tensor:
+        fmap, flat = self.encoder(observation.planes)
         if self.action_mode == "grid":
             return self.local(fmap).flatten(1) + self.global_(flat)
-        per_candidate = candidate_features(fmap, candidates, self.container)
+        per_candidate = candidate_features(fmap, observation, self.container)
         context = flat.unsqueeze(1).expand(-1, per_candidate.shape[1], -1)
         return self.score(torch.cat([per_candidate, context], -1)).squeeze(-1)
 
@@ -98,16 +102,16 @@ class TwinQCritic(TensorDictModuleBase):
         self.action_mode = action_mode
         self.planes = make_planes(container, orientations, action_mode, planes)
         channels = in_channels + (self.planes.channels if self.planes is not None else 0)
-        self.q1 = QNetwork(channels, container, orientations, action_mode, **network)
-        self.q2 = QNetwork(channels, container, orientations, action_mode, **network)
+        extra = len(self.planes.names) if self.planes is not None else 0
+        self.q1 = QNetwork(channels, container, orientations, action_mode, candidate_extra=extra, **network)
+        self.q2 = QNetwork(channels, container, orientations, action_mode, candidate_extra=extra, **network)
         self.in_keys = input_keys(action_mode, self.planes)
         self.out_keys = ["action_value"]
 
     def q_values(self, td: TensorDictBase) -> torch.Tensor:
         """(N, 2, A) twin Q(s, .) for the states of ``td``."""
-        planes = encoder_input(td, self.planes)
-        candidates = td["candidates"] if self.action_mode == "candidates" else None
-        return torch.stack([self.q1(planes, candidates), self.q2(planes, candidates)], 1)
+        observation = prepare_observation(td, self.planes, self.action_mode, self.orientations)
+        return torch.stack([self.q1(observation), self.q2(observation)], 1)
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         td.set("action_value", self.q_values(td))

@@ -33,7 +33,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from binpack.modules.critic import input_keys, make_planes
-from binpack.modules.encoder import StateEncoder, candidate_features, encoder_input
+from binpack.modules.encoder import StateEncoder, candidate_features, prepare_observation
 from binpack.modules.policy import DiscretePolicy, is_deterministic, masked_logits
 
 
@@ -209,7 +209,8 @@ class DiffusionActor(DiscretePolicy):
         if action_mode == "grid":
             self.denoiser = FlatDenoiser(self.num_actions, embedding, hidden)
         else:
-            self.denoiser = SetDenoiser(self.encoder.out_channels + 6, embedding, hidden)
+            extra = len(self.planes.names) if self.planes is not None else 0
+            self.denoiser = SetDenoiser(self.encoder.out_channels + 6 + extra, embedding, hidden)
         self.schedule = NoiseSchedule(steps, schedule)
         self.sampler, self.sample_steps, self.eta = sampler, sample_steps, eta
         self.train_sampler, self.train_steps = train_sampler, train_steps
@@ -224,8 +225,9 @@ class DiffusionActor(DiscretePolicy):
     # ------------------------------------------------------------------ the chain
     def condition(self, td: TensorDictBase):
         """Encoder outputs: flat condition (N, E) and per-action extras (candidates mode)."""
-        fmap, flat = self.encoder(encoder_input(td, self.planes))
-        extra = candidate_features(fmap, td["candidates"], self.container) if self.action_mode == "candidates" else None
+        observation = prepare_observation(td, self.planes, self.action_mode, self.orientations)
+        fmap, flat = self.encoder(observation.planes)
+        extra = candidate_features(fmap, observation, self.container) if self.action_mode == "candidates" else None
         return flat, extra
 
     def chain(
