@@ -8,9 +8,11 @@ noise and the action; ``DETERMINISTIC`` runs the noise-free chain from ``x_T = 0
 the argmax, so evaluation is reproducible and independent of the batch. Samplers: DDPM over
 all ``T`` steps (the paper's) and DDIM over a sub-sequence of ``sample_steps``; linear or
 cosine schedules; optional critic guidance (the paper's eq. 6: the reverse mean is shifted by
-``guidance_scale * sigma_t^2 * grad_x log p(y=1 | x_t)``, with log p(y=1 | x) the critic's
-expected value under softmax(x), whose gradient is ``pi * (Q - <Q>_pi)``); optional best-of-n
-(n chains, the action with the highest twin-min Q).
+``guidance_scale * sigma_t^2 * grad_x log p(y=1 | x_t)``, with the log-likelihood of
+optimality linear in the logits, log p(y=1 | x) = <x, Q> + const, Q the critic's twin-min
+values standardised over the feasible actions, so the gradient is Q itself; DDIM applies the
+same gradient to its noise estimate); optional best-of-n (n chains, the action with the highest
+twin-min Q).
 
 Example:
     >>> import torch
@@ -162,7 +164,8 @@ class DiffusionActor(DiscretePolicy):
         train_sampler, train_steps: the chain run with gradients by :meth:`logits` in training.
         guidance_scale: critic guidance weight (needs :meth:`attach_critic`); best_of: chains
             per decision, the action with the highest Q wins (needs the critic too).
-        logit_scale: logits = logit_scale * x_0; clip: |x_0| bound of the denoised estimate.
+        logit_scale: logits = logit_scale * x_0; clip: |x_0| bound of the denoised estimate
+            (a tanh soft clip, so gradients never vanish at the bound).
         planes: placement feature planes fed to the encoder (:mod:`binpack.modules.features`).
         mask_mode: ``"true"`` (the env's mask), ``"predicted"`` (the mask predictor's, for
             deployment without the true mask) or ``"both"`` (true mask, plus log sigmoid of the
@@ -249,19 +252,20 @@ class DiffusionActor(DiscretePolicy):
         prepared = self.denoiser.prepare(flat, torch.tensor([p[0] for p in plan], device=device), extra)
         shape = (n, self.num_actions)
         x = torch.randn(shape, device=device, generator=generator) if noise else torch.zeros(shape, device=device)
-        mask = td["action_mask"]
         guidance = self.guidance_scale if q_values is not None else 0.0
         clip = self.clip
         for index, (t, inv_sqrt_a, sqrt_1ma, k_x0, k_x, k_eps, sigma) in enumerate(plan):
             epsilon = self.denoiser(x, prepared, index)
             if sampler == "ddim" and guidance:
-                epsilon = epsilon - guidance * sqrt_1ma * self._value_gradient(x, mask, q_values)
-            x0 = torch.sub(x, epsilon, alpha=sqrt_1ma).mul(inv_sqrt_a).clamp(-clip, clip)
+                epsilon = epsilon - guidance * sqrt_1ma * q_values
+            # soft clip of the denoised estimate: a hard clamp would zero the actor's gradient
+            # wherever it saturates
+            x0 = torch.tanh(torch.sub(x, epsilon, alpha=sqrt_1ma).mul(inv_sqrt_a / clip)).mul(clip)
             if sampler == "ddpm":
                 # posterior mean k_x0 * x0 + k_x * x, variance sigma^2 (the paper's eq. 4)
                 mean = torch.add(x0 * k_x0, x, alpha=k_x)
                 if guidance:
-                    mean = mean + (guidance * sigma**2) * self._value_gradient(x, mask, q_values)
+                    mean = mean + (guidance * sigma**2) * q_values
                 x = mean
             else:
                 # DDIM: x_prev = sqrt(a_prev) x0 + k_eps * epsilon(x0), epsilon re-derived from x0
@@ -294,11 +298,6 @@ class DiffusionActor(DiscretePolicy):
                 plan.append(tuple(row))
             cache[key] = plan
         return cache[key]
-
-    def _value_gradient(self, x: torch.Tensor, mask: torch.Tensor, q_values: torch.Tensor) -> torch.Tensor:
-        """grad_x of E_{softmax(x)}[Q]: pi * (Q - <Q>_pi), on the feasible actions."""
-        pi = torch.softmax(masked_logits(x * self.logit_scale, mask), -1)
-        return pi * (q_values - (pi * q_values).sum(-1, keepdim=True))
 
     def features(self, td: TensorDictBase) -> torch.Tensor:
         return self.condition(td)[0]
