@@ -58,6 +58,7 @@ def agent_dims(env: PackingEnv) -> dict:
         "orientations": env.num_orientations,
         "action_mode": env.action_mode,
         "num_candidates": env.num_candidates,
+        "side_range": tuple(env.source.side_range),
     }
 
 
@@ -85,6 +86,7 @@ def build_agent(agent_cfg: dict, dims: dict) -> tuple[torch.nn.Module, torch.nn.
         embedding=embedding,
         hidden=agent_cfg.get("hidden", 128),
         planes=tuple(agent_cfg.get("planes", ("mask",))),
+        side_range=dims.get("side_range"),
         mask_mode=str(agent_cfg.get("mask_mode", "true")),
         mask_predictor=predictor,
     )
@@ -98,6 +100,7 @@ def build_agent(agent_cfg: dict, dims: dict) -> tuple[torch.nn.Module, torch.nn.
         dims["orientations"],
         dims["action_mode"],
         planes=tuple(agent_cfg.get("planes", ("mask",))),
+        side_range=dims.get("side_range"),
         channels=channels,
         embedding=embedding,
         hidden=agent_cfg.get("critic_hidden", 128),

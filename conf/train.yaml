@@ -30,6 +30,6 @@ hydra:
     dir: outputs/train/${env.dataset}-${agent.name}-${now:%Y%m%d-%H%M%S}
   sweep:
     dir: multirun/${now:%Y%m%d-%H%M%S}
-    subdir: ${hydra.job.override_dirname}
+    subdir: ${hydra.job.num}
   job:
     chdir: false

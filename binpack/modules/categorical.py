@@ -18,7 +18,7 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
-from binpack.modules.critic import input_keys, make_planes
+from binpack.modules.critic import CandidateScorer, input_keys, make_planes
 from binpack.modules.encoder import StateEncoder, candidate_features, prepare_observation
 from binpack.modules.policy import DiscretePolicy
 
@@ -38,6 +38,7 @@ class CategoricalActor(DiscretePolicy):
         embedding: int = 256,
         hidden: int = 256,
         planes: Sequence[str] = ("mask",),
+        side_range: tuple[int, int] | None = None,
         mask_mode: str = "true",
         mask_predictor: nn.Module | None = None,
     ) -> None:
@@ -46,7 +47,7 @@ class CategoricalActor(DiscretePolicy):
         self.container = tuple(container)
         self.orientations = orientations
         self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
-        self.planes = make_planes(container, orientations, action_mode, planes)
+        self.planes = make_planes(container, orientations, action_mode, planes, side_range)
         self.in_keys = input_keys(action_mode, self.planes)
         encoder_channels = in_channels + (self.planes.channels if self.planes is not None else 0)
         self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)
@@ -56,7 +57,7 @@ class CategoricalActor(DiscretePolicy):
             self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
             self.global_ = nn.Linear(embedding, self.num_actions)
         else:
-            self.score = nn.Sequential(nn.Linear(width + 6 + extra + embedding, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+            self.score = CandidateScorer(width + 6 + extra, embedding, hidden, layers=1)
 
     def _encode(self, td: TensorDictBase):
         observation = prepare_observation(td, self.planes, self.action_mode, self.orientations)
@@ -70,7 +71,5 @@ class CategoricalActor(DiscretePolicy):
         if self.action_mode == "grid":
             raw = self.local(fmap).flatten(1) + self.global_(flat)
         else:
-            per_candidate = candidate_features(fmap, observation, self.container)
-            context = flat.unsqueeze(1).expand(-1, per_candidate.shape[1], -1)
-            raw = self.score(torch.cat([per_candidate, context], -1)).squeeze(-1)
+            raw = self.score(candidate_features(fmap, observation, self.container), flat)
         return self.apply_mask(raw, td, flat), flat

@@ -28,13 +28,13 @@ from binpack.modules.encoder import Observation, StateEncoder, candidate_feature
 from binpack.modules.features import PlacementPlanes
 
 
-def make_planes(container, orientations: int, action_mode: str, names) -> PlacementPlanes | None:
+def make_planes(container, orientations: int, action_mode: str, names, side_range=None) -> PlacementPlanes | None:
     """The placement planes an encoder reads (None when there are none). The ``mask`` plane
     exists in grid mode only (in candidates mode the mask is per candidate) and is skipped."""
     names = tuple(n for n in (names or ()) if action_mode == "grid" or n != "mask")
     if not names:
         return None
-    return PlacementPlanes(container, orientations, names, grid_mask=action_mode == "grid")
+    return PlacementPlanes(container, orientations, names, grid_mask=action_mode == "grid", side_range=side_range)
 
 
 def input_keys(action_mode: str, planes: PlacementPlanes | None) -> list[str]:
@@ -43,6 +43,24 @@ def input_keys(action_mode: str, planes: PlacementPlanes | None) -> list[str]:
     if planes is not None and action_mode == "candidates":
         needed.append("item")
     return keys + [k for k in dict.fromkeys(needed) if k not in keys]
+
+
+class CandidateScorer(nn.Module):
+    """One score per candidate from its features and the state embedding: an MLP whose first
+    layer is split so the embedding's part is computed once per state, not per candidate."""
+
+    def __init__(self, features: int, embedding: int, hidden: int, layers: int = 2) -> None:
+        super().__init__()
+        self.per_candidate = nn.Linear(features, hidden)
+        self.per_state = nn.Linear(embedding, hidden, bias=False)
+        body: list[nn.Module] = []
+        for _ in range(layers - 1):
+            body += [nn.ReLU(), nn.Linear(hidden, hidden)]
+        self.body = nn.Sequential(*body, nn.ReLU(), nn.Linear(hidden, 1))
+
+    def forward(self, candidates: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
+        hidden = self.per_candidate(candidates) + self.per_state(flat).unsqueeze(1)
+        return self.body(hidden).squeeze(-1)
 
 
 class QNetwork(nn.Module):
@@ -69,18 +87,13 @@ class QNetwork(nn.Module):
             self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
             self.global_ = nn.Linear(embedding, orientations * L * W)
         else:
-            self.score = nn.Sequential(
-                nn.Linear(width + 6 + candidate_extra + embedding, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU(),
-                nn.Linear(hidden, 1),
-            )
+            self.score = CandidateScorer(width + 6 + candidate_extra, embedding, hidden, layers=2)
 
     def forward(self, observation: Observation) -> torch.Tensor:
         fmap, flat = self.encoder(observation.planes)
         if self.action_mode == "grid":
             return self.local(fmap).flatten(1) + self.global_(flat)
-        per_candidate = candidate_features(fmap, observation, self.container)
-        context = flat.unsqueeze(1).expand(-1, per_candidate.shape[1], -1)
-        return self.score(torch.cat([per_candidate, context], -1)).squeeze(-1)
+        return self.score(candidate_features(fmap, observation, self.container), flat)
 
 
 class TwinQCritic(TensorDictModuleBase):
@@ -95,12 +108,13 @@ class TwinQCritic(TensorDictModuleBase):
         orientations: int,
         action_mode: str = "grid",
         planes: Sequence[str] = ("mask",),
+        side_range: tuple[int, int] | None = None,
         **network,
     ) -> None:
         super().__init__()
         self.orientations = orientations
         self.action_mode = action_mode
-        self.planes = make_planes(container, orientations, action_mode, planes)
+        self.planes = make_planes(container, orientations, action_mode, planes, side_range)
         channels = in_channels + (self.planes.channels if self.planes is not None else 0)
         extra = len(self.planes.names) if self.planes is not None else 0
         self.q1 = QNetwork(channels, container, orientations, action_mode, candidate_extra=extra, **network)

@@ -194,6 +194,7 @@ class DiffusionActor(DiscretePolicy):
         logit_scale: float = 10.0,
         clip: float = 1.0,
         planes: Sequence[str] = ("mask",),
+        side_range: tuple[int, int] | None = None,
         mask_mode: str = "true",
         mask_predictor: nn.Module | None = None,
     ) -> None:
@@ -205,7 +206,7 @@ class DiffusionActor(DiscretePolicy):
         self.container = tuple(container)
         self.orientations = orientations
         self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
-        self.planes = make_planes(container, orientations, action_mode, planes)
+        self.planes = make_planes(container, orientations, action_mode, planes, side_range)
         self.in_keys = input_keys(action_mode, self.planes)
         encoder_channels = in_channels + (self.planes.channels if self.planes is not None else 0)
         self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)

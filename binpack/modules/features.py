@@ -42,7 +42,12 @@ class PlacementPlanes(nn.Module):
     """Feature planes (N, len(names) * O, L, W) of the current item's placements."""
 
     def __init__(
-        self, container: Sequence[int], orientations: int, names: Sequence[str] = ("mask",), grid_mask: bool = True
+        self,
+        container: Sequence[int],
+        orientations: int,
+        names: Sequence[str] = ("mask",),
+        grid_mask: bool = True,
+        side_range: tuple[int, int] | None = None,
     ) -> None:
         super().__init__()
         unknown = set(names) - set(PLANES)
@@ -55,7 +60,9 @@ class PlacementPlanes(nn.Module):
         self.orientations = orientations
         self.names = tuple(names)
         self.channels = len(self.names) * orientations
-        self._kernel = FeasibilityKernel(self.container, orientations, "none", side_range=(1, max(self.container)))
+        side_range = side_range or (1, max(self.container))
+        self._kernel = FeasibilityKernel(self.container, orientations, "none", side_range=tuple(side_range))
+        self.cache_key = "placement_planes_" + "_".join(self.names)
 
     @property
     def in_keys(self) -> list[str]:
@@ -63,6 +70,15 @@ class PlacementPlanes(nn.Module):
         return keys + (["height_map", "item"] if set(self.names) - {"mask"} else [])
 
     def forward(self, td: TensorDictBase) -> torch.Tensor:
+        """The planes of ``td``'s states, cached in ``td`` (networks reading the same states
+        share one computation)."""
+        cached = td.get(self.cache_key, None)
+        if cached is None:
+            cached = self.compute(td)
+            td.set(self.cache_key, cached)
+        return cached
+
+    def compute(self, td: TensorDictBase) -> torch.Tensor:
         from binpack.heuristics.base import Placements
         from binpack.heuristics.grid import contact_area, footprint_sum
 
