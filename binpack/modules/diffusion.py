@@ -166,6 +166,9 @@ class DiffusionActor(DiscretePolicy):
             per decision, the action with the highest Q wins (needs the critic too).
         logit_scale: logits = logit_scale * x_0; clip: |x_0| bound of the denoised estimate
             (a tanh soft clip, so gradients never vanish at the bound).
+        prediction: what the denoiser outputs, ``"x0"`` (the denoised logits; gradients through
+            the chain stay well scaled) or ``"epsilon"`` (the noise, as in DDPM image models,
+            whose x_0 estimate divides by sqrt(alpha_bar_t) and saturates at early steps).
         planes: placement feature planes fed to the encoder (:mod:`binpack.modules.features`).
         mask_mode: ``"true"`` (the env's mask), ``"predicted"`` (the mask predictor's, for
             deployment without the true mask) or ``"both"`` (true mask, plus log sigmoid of the
@@ -193,6 +196,7 @@ class DiffusionActor(DiscretePolicy):
         best_of: int = 1,
         logit_scale: float = 10.0,
         clip: float = 1.0,
+        prediction: str = "x0",
         planes: Sequence[str] = ("mask",),
         side_range: tuple[int, int] | None = None,
         mask_mode: str = "true",
@@ -219,7 +223,9 @@ class DiffusionActor(DiscretePolicy):
         self.sampler, self.sample_steps, self.eta = sampler, sample_steps, eta
         self.train_sampler, self.train_steps = train_sampler, train_steps
         self.guidance_scale, self.best_of = guidance_scale, best_of
-        self.logit_scale, self.clip = logit_scale, clip
+        if prediction not in ("x0", "epsilon"):
+            raise ValueError(f"unknown prediction {prediction!r}; expected 'x0' or 'epsilon'")
+        self.logit_scale, self.clip, self.prediction = logit_scale, clip, prediction
         self.critic: nn.Module | None = None
 
     def attach_critic(self, critic: nn.Module | None) -> None:
@@ -256,12 +262,16 @@ class DiffusionActor(DiscretePolicy):
         guidance = self.guidance_scale if q_values is not None else 0.0
         clip = self.clip
         for index, (t, inv_sqrt_a, sqrt_1ma, k_x0, k_x, k_eps, sigma) in enumerate(plan):
-            epsilon = self.denoiser(x, prepared, index)
+            output = self.denoiser(x, prepared, index)
+            # soft (tanh) clip of the denoised estimate: a hard clamp would zero the actor's
+            # gradient wherever it saturates
+            if self.prediction == "x0":
+                x0 = torch.tanh(output / clip).mul(clip)
+            else:
+                x0 = torch.tanh(torch.sub(x, output, alpha=sqrt_1ma).mul(inv_sqrt_a / clip)).mul(clip)
             if sampler == "ddim" and guidance:
-                epsilon = epsilon - guidance * sqrt_1ma * q_values
-            # soft clip of the denoised estimate: a hard clamp would zero the actor's gradient
-            # wherever it saturates
-            x0 = torch.tanh(torch.sub(x, epsilon, alpha=sqrt_1ma).mul(inv_sqrt_a / clip)).mul(clip)
+                epsilon = torch.sub(x, x0, alpha=1.0 / inv_sqrt_a).mul(1.0 / sqrt_1ma) - guidance * sqrt_1ma * q_values
+                x0 = torch.sub(x, epsilon, alpha=sqrt_1ma).mul(inv_sqrt_a)
             if sampler == "ddpm":
                 # posterior mean k_x0 * x0 + k_x * x, variance sigma^2 (the paper's eq. 4)
                 mean = torch.add(x0 * k_x0, x, alpha=k_x)
@@ -304,12 +314,15 @@ class DiffusionActor(DiscretePolicy):
         return self.condition(td)[0]
 
     def denoising_loss(self, td: TensorDictBase, x0: torch.Tensor) -> torch.Tensor:
-        """The DDPM epsilon-prediction loss for targets ``x0`` (N, A) at random steps."""
+        """The DDPM loss for targets ``x0`` (N, A) at random steps (on x_0 or on the noise,
+        following ``prediction``)."""
         flat, extra = self.condition(td)
         t = torch.randint(0, self.schedule.steps, (x0.shape[0],), device=x0.device)
         noise = torch.randn_like(x0)
-        noisy = self.schedule.add_noise(x0, t, noise)
-        return F.mse_loss(self.denoiser.predict(noisy, flat, t, extra), noise)
+        output = self.denoiser.predict(self.schedule.add_noise(x0, t, noise), flat, t, extra)
+        if self.prediction == "x0":
+            return F.mse_loss(torch.tanh(output / self.clip) * self.clip, x0)
+        return F.mse_loss(output, noise)
 
     def logits_and_features(self, td: TensorDictBase, sampler: str | None = None, steps: int | None = None,
                             noise: bool = True, q_values: torch.Tensor | None = None):

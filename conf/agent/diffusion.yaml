@@ -19,3 +19,4 @@ diffusion:
   best_of: 1
   logit_scale: 10.0
   clip: 1.0
+  prediction: x0            # denoiser output: x0 (the denoised logits) | epsilon
