@@ -147,9 +147,21 @@ def grid_mask(hmap, container, item, n_orient, support, support_params=None,
 
 # --------------------------------------------------------------------------- candidates
 def is_corner(hmap, x, y, lx, ly, z):
-    """Spec "Candidates mode": the placement touches a wall or a taller cell on -x and -y."""
-    x_ok = x == 0 or max(hmap[x - 1][j] for j in range(y, y + ly)) > z
-    y_ok = y == 0 or max(hmap[i][y - 1] for i in range(x, x + lx)) > z
+    """Spec "Candidates mode": the placement touches a wall or a taller cell on one of its x
+    sides (-x or +x) and on one of its y sides (-y or +y)."""
+    L, W = len(hmap), len(hmap[0])
+    x_ok = (
+        x == 0
+        or max(hmap[x - 1][j] for j in range(y, y + ly)) > z
+        or x + lx == L
+        or max(hmap[x + lx][j] for j in range(y, y + ly)) > z
+    )
+    y_ok = (
+        y == 0
+        or max(hmap[i][y - 1] for i in range(x, x + lx)) > z
+        or y + ly == W
+        or max(hmap[i][y + ly] for i in range(x, x + lx)) > z
+    )
     return x_ok and y_ok
 
 

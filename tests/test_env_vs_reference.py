@@ -396,9 +396,10 @@ def test_env_scripted_load_order(final_weight, expected, mode):
 
 @pytest.mark.parametrize("mode", MODES)
 def test_env_candidate_ranking_hand_built(mode):
-    # raise (0, 0) by one, then a unit cube: candidates (0,1), (1,0) [corners, z=0], (0,0) [z=1], ...
+    # raise (0, 0) by one, then a unit cube: the corners at z=0 -- (0,1), (0,2), (1,0), (2,0),
+    # (2,2): next to the cube or in a wall corner -- then (0,0) at z=1
     container = (3, 3, 3)
-    sc = Scenario(container, [[[1, 1, 1], [1, 1, 1], [1, 1, 1]]], 1, 1, "none", None, mode, 5, False)
+    sc = Scenario(container, [[[1, 1, 1], [1, 1, 1], [1, 1, 1]]], 1, 1, "none", None, mode, 6, False)
     seen = {}
 
     def after_step(t, refs, nxt):
@@ -407,8 +408,8 @@ def test_env_candidate_ranking_hand_built(mode):
 
     run_comparison(sc, _scripted_policy(container, [(0, 0), (0, 0), (0, 1)]), after_step)
     if mode == "candidates":
-        assert seen["feats"] == [[0, 1, 0, 1, 1, 1], [1, 0, 0, 1, 1, 1], [0, 0, 1, 1, 1, 1],
-                                 [0, 2, 0, 1, 1, 1], [1, 1, 0, 1, 1, 1]]
+        assert seen["feats"] == [[0, 1, 0, 1, 1, 1], [0, 2, 0, 1, 1, 1], [1, 0, 0, 1, 1, 1],
+                                 [2, 0, 0, 1, 1, 1], [2, 2, 0, 1, 1, 1], [0, 0, 1, 1, 1, 1]]
 
 
 def test_env_infeasible_action_and_done_noop():

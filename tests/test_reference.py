@@ -297,14 +297,15 @@ def test_candidate_ranking_corners_first():
          [0, 0, 0],
          [0, 0, 0]]
     feats, mask, actions = candidates(h, (3, 3, 3), (1, 1, 1), 1, "none", 5)
-    # corners: (0,1) z=0 [x wall, h[0][0]=1 > 0], (1,0) z=0 [h[0][0] > 0, y wall], (0,0) z=1 [walls]
-    # then non-corners by (z, x, y): (0,2), (1,1), (1,2), (2,0), ...
-    assert feats == [(0, 1, 0, 1, 1, 1), (1, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 1),
-                     (0, 2, 0, 1, 1, 1), (1, 1, 0, 1, 1, 1)]
+    # corners at z=0: (0,1) [-x wall, -y h[0][0]=1 > 0], (0,2) [-x wall, +y wall],
+    # (1,0) [-x h[0][0] > 0, -y wall], (2,0) [+x wall, -y wall], (2,2) [+x wall, +y wall];
+    # then (0,0) z=1 [walls]; non-corners (1,1), (1,2), (2,1) (no wall or taller cell in x)
+    assert feats == [(0, 1, 0, 1, 1, 1), (0, 2, 0, 1, 1, 1), (1, 0, 0, 1, 1, 1),
+                     (2, 0, 0, 1, 1, 1), (2, 2, 0, 1, 1, 1)]
     assert mask == [True] * 5
-    assert actions == [1, 3, 0, 2, 4]
+    assert actions == [1, 2, 3, 6, 8]
     feats, mask, actions = candidates(h, (3, 3, 3), (1, 1, 1), 1, "none", 12)
-    assert [f[:2] for f in feats[:9]] == [(0, 1), (1, 0), (0, 0), (0, 2), (1, 1), (1, 2), (2, 0), (2, 1), (2, 2)]
+    assert [f[:2] for f in feats[:9]] == [(0, 1), (0, 2), (1, 0), (2, 0), (2, 2), (0, 0), (1, 1), (1, 2), (2, 1)]
     assert feats[9:] == [(0,) * 6] * 3 and mask == [True] * 9 + [False] * 3 and actions[9:] == [-1] * 3
 
 
@@ -314,17 +315,19 @@ def test_candidate_ranking_orientation_tiebreak_and_rotation():
          [0, 0, 0]]
     # duplicate orientations of (1, 1, 2): same features, o breaks the tie
     feats, mask, actions = candidates(h, (3, 3, 3), (1, 1, 2), 2, "none", 4)
-    assert feats == [(0, 1, 0, 1, 1, 2)] * 2 + [(1, 0, 0, 1, 1, 2)] * 2
-    assert actions == [1, 10, 3, 12]
+    assert feats == [(0, 1, 0, 1, 1, 2)] * 2 + [(0, 2, 0, 1, 1, 2)] * 2
+    assert actions == [1, 10, 2, 11]
     # item (2, 1, 1), two orientations: (2,1,1) o=0 and (1,2,1) o=1
     feats, mask, actions = candidates(h, (3, 3, 3), (2, 1, 1), 2, "none", 6)
-    # o=0 (2x1): (0,0) z=1 corner; (0,1) z=0 corner (h[0][0] > 0); (1,0) z=0 corner (h[0][0] > 0)
-    #   (0,2),(1,1),(1,2) non-corner; x=2 out of bounds
-    # o=1 (1x2): (0,0) z=1 corner; (0,1) z=0: y-side h[0][0]=1 > 0 corner; (1,0) z=0: x-side
-    #   max(h[0][0..1]) = 1 > 0 corner; (1,1),(2,0),(2,1) non-corner; y=2 out of bounds
-    assert feats == [(0, 1, 0, 2, 1, 1), (0, 1, 0, 1, 2, 1), (1, 0, 0, 2, 1, 1), (1, 0, 0, 1, 2, 1),
-                     (0, 0, 1, 2, 1, 1), (0, 0, 1, 1, 2, 1)]
-    assert actions == [1, 9 + 1, 3, 9 + 3, 0, 9 + 0]
+    # o=0 (2x1): corners at z=0: (0,1) [-x wall, -y max(h[0][0], h[1][0]) = 1], (0,2) [-x wall,
+    #   +y wall], (1,0) [+x wall, -y wall], (1,2) [+x wall, +y wall]; (1,1) is not (its y
+    #   neighbours are all 0); (0,0) rests at z=1
+    # o=1 (1x2): corners at z=0: (0,1) [-x wall, -y h[0][0] = 1], (1,0) [-x max(h[0][0..1]) = 1,
+    #   -y wall], (2,0) [+x wall, -y wall], (2,1) [+x wall, +y wall]; (1,1) is not; (0,0) z=1
+    # ranked by (z, x, y, o)
+    assert feats == [(0, 1, 0, 2, 1, 1), (0, 1, 0, 1, 2, 1), (0, 2, 0, 2, 1, 1), (1, 0, 0, 2, 1, 1),
+                     (1, 0, 0, 1, 2, 1), (1, 2, 0, 2, 1, 1)]
+    assert actions == [1, 9 + 1, 2, 3, 9 + 3, 5]
 
 
 def test_candidate_corner_needs_strictly_taller_neighbour():
@@ -334,11 +337,12 @@ def test_candidate_corner_needs_strictly_taller_neighbour():
          [0, 0, 0]]
     feats, _, _ = candidates(h, (3, 3, 3), (1, 1, 1), 1, "none", 9)
     order = [f[:3] for f in feats]
-    # corners: (0,0) z=2 [walls]; (1,2) z=0? x-side h[0][2]=2 > 0, y-side h[1][1]=2 > 0 -> corner;
-    # (2,0) z=0: x-side h[1][0]=2 > 0, y wall -> corner; (2,1) z=0: h[1][1]=2 > 0, y-side h[2][0]=0 -> no
-    # (0,1) z=2: x wall, y-side h[0][0]=2 not > 2 -> no; (1,0) z=2: h[0][0]=2 not > 2 -> no
-    assert order[:3] == [(1, 2, 0), (2, 0, 0), (0, 0, 2)]
-    assert order[3:] == [(2, 1, 0), (2, 2, 0), (0, 1, 2), (0, 2, 2), (1, 0, 2), (1, 1, 2)]
+    # corners at z=0: (1,2) [-x h[0][2]=2 > 0, -y h[1][1]=2 > 0], (2,0) [-x h[1][0]=2 > 0, -y wall],
+    # (2,2) [+x wall, +y wall]; (2,1) is not (y neighbours h[2][0] = h[2][2] = 0);
+    # at z=2: (0,0) [walls], (0,2) [-x wall, +y wall]; not: (0,1) (y neighbours are 2, not > 2),
+    # (1,0) and (1,1) (x neighbours 2 and 0, neither > 2)
+    assert order[:5] == [(1, 2, 0), (2, 0, 0), (2, 2, 0), (0, 0, 2), (0, 2, 2)]
+    assert order[5:] == [(2, 1, 0), (0, 1, 2), (1, 0, 2), (1, 1, 2)]
 
 
 def test_candidates_padding_when_few_feasible():
@@ -429,19 +433,20 @@ def test_infeasible_action_leaves_state_unchanged():
 
 def test_candidates_episode():
     c = (3, 3, 3)
-    env = ReferencePackingEnv(c, [(1, 1, 1), (1, 1, 1), (3, 3, 2)], 1, "none", action_mode="candidates", K=4)
-    # empty container: (0,0) is the only corner; then (0,1), (0,2), (1,0) by x, y
-    assert env.candidate_features() == [(0, 0, 0, 1, 1, 1), (0, 1, 0, 1, 1, 1), (0, 2, 0, 1, 1, 1),
-                                        (1, 0, 0, 1, 1, 1)]
-    assert env.mask() == [True] * 4
+    env = ReferencePackingEnv(c, [(1, 1, 1), (1, 1, 1), (3, 3, 2)], 1, "none", action_mode="candidates", K=6)
+    # empty container: the four wall corners, then the non-corners (0,1), (1,0) by x, y
+    assert env.candidate_features() == [(0, 0, 0, 1, 1, 1), (0, 2, 0, 1, 1, 1), (2, 0, 0, 1, 1, 1),
+                                        (2, 2, 0, 1, 1, 1), (0, 1, 0, 1, 1, 1), (1, 0, 0, 1, 1, 1)]
+    assert env.mask() == [True] * 6
     assert env.step(0) == (1 / 27, False, (0, 0, 0, 1, 1, 1))
-    # now (0,1) and (1,0) are corners at z=0, then (0,0) at z=1
-    assert env.candidate_features()[:3] == [(0, 1, 0, 1, 1, 1), (1, 0, 0, 1, 1, 1), (0, 0, 1, 1, 1, 1)]
+    # now (0,1) and (1,0) are corners too (next to the cube), all at z=0, then (0,0) at z=1
+    assert env.candidate_features() == [(0, 1, 0, 1, 1, 1), (0, 2, 0, 1, 1, 1), (1, 0, 0, 1, 1, 1),
+                                        (2, 0, 0, 1, 1, 1), (2, 2, 0, 1, 1, 1), (0, 0, 1, 1, 1, 1)]
     # after it, (3,3,2) could only go at (0,0), resting at z=2: 2 + 2 > 3, so the episode ends
-    assert env.step(2) == (1 / 27, True, (0, 0, 1, 1, 1, 1))
+    assert env.step(5) == (1 / 27, True, (0, 0, 1, 1, 1, 1))
     assert env.done
-    assert env.mask() == [True] * 4
-    assert env.candidate_features() == [(0,) * 6] * 4
+    assert env.mask() == [True] * 6
+    assert env.candidate_features() == [(0,) * 6] * 6
 
 
 def test_candidates_padding_action_is_infeasible():

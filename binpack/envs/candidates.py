@@ -1,9 +1,11 @@
 """Placement candidates: a fixed-length, ranked set of feasible placements (the action set).
 
 Built from the grid feasibility mask of :class:`~binpack.envs.geometry.FeasibilityKernel`, so
-both action modes share one kernel. A placement is a *corner* when the box touches a wall or
-another box on its -x side and on its -y side:
-``x == 0 or max(h[x-1, y:y+ly]) > z``, and ``y == 0 or max(h[x:x+lx, y-1]) > z``.
+both action modes share one kernel. A placement is a *corner* when the box touches a wall or a
+taller column on one of its x sides and on one of its y sides: (``x == 0`` or
+``max(h[x-1, y:y+ly]) > z`` or ``x + lx == L`` or ``max(h[x+lx, y:y+ly]) > z``) and the same
+in y. (Corners of all four kinds, so the snug placements that heuristics such as best fit
+choose are candidates.)
 Feasible placements are ranked by ``(not corner, z, x, y, o)``; the first ``K`` are kept, and
 missing ones are padding (features 0, mask False).
 
@@ -25,34 +27,48 @@ import torch
 
 
 def corner_placements(height_map: torch.Tensor, sizes: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-    """(N, O, L, W) bool: the placement touches something on its -x and on its -y side."""
+    """(N, O, L, W) bool: the box touches a wall or a taller column on one of its x sides
+    (-x or +x) and on one of its y sides (-y or +y), at its resting height z."""
     n, L, W = height_map.shape
     num_orient = sizes.shape[1]
-    h = height_map.to(z.dtype)
+    wall = torch.iinfo(torch.int64).max
+    padded = torch.full((n, L + 2, W + 2), wall, dtype=torch.int64, device=height_map.device)
+    padded[:, 1 : L + 1, 1 : W + 1] = height_map
     lx, ly = sizes[..., 0], sizes[..., 1]
     max_side = int(sizes[..., :2].max())
-    wall = torch.iinfo(z.dtype).max
-    padded = torch.full((n, L + max_side, W + max_side), wall, dtype=z.dtype, device=h.device)
-    padded[:, 1 : L + 1, 1 : W + 1] = h
-    # along_y[k][:, i, j] = max(padded[i, j .. j+k-1]); along_x likewise over rows
-    along_y, along_x = [None], [None]
-    run_y, run_x = padded[:, :, : W + 1], padded[:, : L + 1, :]
-    along_y.append(run_y)
-    along_x.append(run_x)
+    # along_y[k - 1][:, i, j] = max(padded[i, j : j + k]); along_x likewise down the rows
+    along_y, along_x = [padded], [padded]
     for k in range(2, max_side + 1):
-        run_y = torch.maximum(run_y, padded[:, :, k - 1 : k - 1 + W + 1])
-        run_x = torch.maximum(run_x, padded[:, k - 1 : k - 1 + L + 1, :])
-        along_y.append(run_y)
-        along_x.append(run_x)
-    left = torch.stack([along_y[k][:, 0:L, 1 : W + 1] for k in range(1, max_side + 1)], 1)
-    back = torch.stack([along_x[k][:, 1 : L + 1, 0:W] for k in range(1, max_side + 1)], 1)
-    rows = (torch.arange(n, device=h.device).unsqueeze(1) * max_side).reshape(n, 1)
+        along_y.append(torch.maximum(along_y[-1][:, :, :-1], padded[:, :, k - 1 :]))
+        along_x.append(torch.maximum(along_x[-1][:, :-1, :], padded[:, k - 1 :, :]))
+    sides = {
+        # the column before / after the footprint in x, over its y extent: planes (a, b)
+        "-x": [along_y[b - 1][:, 0:L, 1 : W + 1] for a in range(1, max_side + 1) for b in range(1, max_side + 1)],
+        "+x": [along_y[b - 1][:, a + 1 : a + 1 + L, 1 : W + 1] for a in range(1, max_side + 1)
+               for b in range(1, max_side + 1)],
+        "-y": [along_x[a - 1][:, 1 : L + 1, 0:W] for a in range(1, max_side + 1) for b in range(1, max_side + 1)],
+        "+y": [along_x[a - 1][:, 1 : L + 1, b + 1 : b + 1 + W] for a in range(1, max_side + 1)
+               for b in range(1, max_side + 1)],
+    }
+    plane = (lx.clamp(1, max_side) - 1) * max_side + (ly.clamp(1, max_side) - 1)
+    rows = (torch.arange(n, device=z.device).unsqueeze(1) * max_side**2 + plane).reshape(-1)
 
-    def select(stack, size):
-        index = (rows + (size.clamp(1, max_side) - 1)).reshape(-1)
-        return stack.reshape(n * max_side, L * W).index_select(0, index).view(n, num_orient, L, W)
+    def touches(side: str) -> torch.Tensor:
+        stack = _fit(sides[side], L, W)
+        neighbour = stack.reshape(n * max_side**2, L * W).index_select(0, rows).view(n, num_orient, L, W)
+        return neighbour > z
 
-    return (select(left, ly) > z) & (select(back, lx) > z)
+    return (touches("-x") | touches("+x")) & (touches("-y") | touches("+y"))
+
+
+def _fit(planes: list, L: int, W: int) -> torch.Tensor:
+    """Stack (N, L, W) planes; slices that run past the padded grid are completed with walls
+    (those placements are out of bounds, so any value will do)."""
+    n = planes[0].shape[0]
+    out = torch.full((n, len(planes), L, W), torch.iinfo(torch.int64).max, dtype=torch.int64, device=planes[0].device)
+    for i, plane in enumerate(planes):
+        out[:, i, : plane.shape[1], : plane.shape[2]] = plane
+    return out
 
 
 def rank_candidates(
