@@ -1,0 +1,71 @@
+"""Train every agent of the experiments report (two at a time on this 2-core machine).
+
+Each run is ``python -m binpack.train`` with a committed config, in ``outputs/runs/<name>``;
+rerunning resumes unfinished runs from their ``checkpoint.pt`` and skips finished ones.
+
+    python experiments/train_all.py [--only paper-rs zhao-cut1 ...] [--parallel 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SETTINGS = {
+    "paper": ["env.orientations=6", "env.support=com"],
+    "zhao": ["env.orientations=1", "env.support=zhao"],
+    "zhao2": ["env.orientations=2", "env.support=zhao"],
+}
+FRAMES = {"paper": 40000, "zhao": 30000, "zhao2": 30000}
+
+
+def runs() -> dict[str, list[str]]:
+    table = {}
+    for setting in ("paper", "zhao", "zhao2"):
+        for dataset in ("rs", "cut1", "cut2"):
+            table[f"{setting}-{dataset}"] = [
+                "+experiment=tuned_diffusion", "agent=diffusion", f"env={dataset}", *SETTINGS[setting],
+                f"collector.total_frames={FRAMES[setting]}",
+            ]
+    for dataset in ("rs", "cut1", "cut2"):
+        table[f"categorical-paper-{dataset}"] = [
+            "+experiment=tuned", "agent=categorical", f"env={dataset}", *SETTINGS["paper"],
+            f"collector.total_frames={FRAMES['paper']}",
+        ]
+    return table
+
+
+def command(name: str, overrides: list[str]) -> list[str]:
+    return [sys.executable, "-m", "binpack.train", *overrides, "threads=1", "validation.every_frames=5000",
+            "validation.num_sequences=100", f"logger.group={name}", f"hydra.run.dir=outputs/runs/{name}"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*")
+    parser.add_argument("--parallel", type=int, default=2)
+    args = parser.parse_args()
+    queue = [(name, overrides) for name, overrides in runs().items() if not args.only or name in args.only]
+    queue = [(n, o) for n, o in queue if not (ROOT / "outputs" / "runs" / n / "progress.json").exists()]
+    running: list[tuple[str, subprocess.Popen]] = []
+    while queue or running:
+        while queue and len(running) < args.parallel:
+            name, overrides = queue.pop(0)
+            log = open(ROOT / "outputs" / "runs" / f"{name}.log", "w")
+            env = {"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
+            running.append((name, subprocess.Popen(command(name, overrides), cwd=ROOT, stdout=log, stderr=log,
+                                                   env={**__import__("os").environ, **env})))
+            print(f"started {name}", flush=True)
+        time.sleep(10)
+        for name, process in list(running):
+            if process.poll() is not None:
+                running.remove((name, process))
+                print(f"finished {name} (exit {process.returncode})", flush=True)
+
+
+if __name__ == "__main__":
+    main()
