@@ -120,18 +120,21 @@ def policy_from_checkpoint(path, env, **overrides):
     return actor
 
 
-def export(source, target) -> None:
-    """Copy a checkpoint without its resume-only parts (optimisers, target critics)."""
+def export(source, target, half: bool = True) -> None:
+    """Copy a checkpoint without its resume-only parts (optimisers, target critics), with
+    the weights stored in float16 when ``half`` (loading casts them back to float32)."""
     payload = load_checkpoint(source)
-    for key in ("optimizers", "loss"):
-        payload.pop(key, None)
+
+    def shrink(state: dict) -> dict:
+        return {k: v.half() if half and v.is_floating_point() else v for k, v in state.items()}
+
     save_checkpoint(
         target,
         env_config=payload["env"],
         agent=payload["agent"],
         config=payload["config"],
-        actor=_StateDict(payload["actor"]),
-        critic=_StateDict(payload["critic"]),
+        actor=_StateDict(shrink(payload["actor"])),
+        critic=_StateDict(shrink(payload["critic"])),
         progress=payload.get("progress"),
     )
 

@@ -1,0 +1,66 @@
+"""Evaluate the trained agents on the 2,000-sequence test files and ship their checkpoints.
+
+For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/best.pt``):
+export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/<name>.pt``
+for the six shipped ones (``paper-*``, ``zhao-*``), then evaluate it through the harness with
+the chain it was trained with and, for diffusion agents, also DDPM over all T = 100 steps (the
+paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``.
+
+    python experiments/evaluate_agents.py [--only paper-rs ...] [--num 2000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = [f"{s}-{d}" for s in ("paper", "zhao") for d in ("rs", "cut1", "cut2")]
+VARIANTS = {
+    "trained chain": {},
+    "DDPM T=100": {"sampler": "ddpm"},
+    "best of 8": {"best_of": 8},
+}
+
+
+def main() -> None:
+    from binpack.checkpoint import export, load_checkpoint
+    from binpack.compare import env_preset
+    from binpack.evaluate import env_kwargs, evaluate, write_evaluation
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*")
+    parser.add_argument("--num", type=int, default=2000)
+    args = parser.parse_args()
+    out = ROOT / "experiments" / "results" / "agents"
+    out.mkdir(parents=True, exist_ok=True)
+    for run in sorted((ROOT / "outputs" / "runs").glob("*/best.pt")):
+        name = run.parent.name
+        if args.only and name not in args.only:
+            continue
+        policy = run
+        if name in SHIPPED:
+            policy = ROOT / "checkpoints" / f"{name}.pt"
+            export(run, policy)
+        trained = load_checkpoint(policy)
+        dataset = trained["config"]["env"]["dataset"]
+        preset = env_preset(dataset)
+        preset.update({k: trained["env"][k] for k in ("orientations", "support", "action_mode", "num_candidates")})
+        variants = VARIANTS if trained["agent"]["name"] == "diffusion" else {"trained chain": {}}
+        results = {"run": name, "checkpoint": str(policy.relative_to(ROOT)), "dataset": dataset,
+                   "env": env_kwargs(preset), "progress": trained.get("progress"), "variants": {}}
+        for label, options in variants.items():
+            summary, records = evaluate(str(policy), env_kwargs(preset), preset["test_file"], num_sequences=args.num,
+                                        latency_decisions=300, policy_options=options, progress=False)
+            write_evaluation(ROOT / "outputs" / "agent-eval" / name / label.replace(" ", "_"), summary, records)
+            results["variants"][label] = {k: summary[k] for k in (
+                "utilization_mean", "utilization_std", "items_mean", "decision_ms_p50", "decision_ms_p99",
+                "items_per_s", "num_sequences")}
+            print(f"{name:24s} {label:14s} {100 * summary['utilization_mean']:5.1f}% {summary['items_mean']:5.1f} items "
+                  f"p99 {summary['decision_ms_p99']:.2f} ms", flush=True)
+        (out / f"{name}.json").write_text(json.dumps(results, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
