@@ -14,4 +14,7 @@ agent:
   planes: [height, contact, waste]
 optim:
   actor_lr: 3.0e-4
+  alpha_lr: 3.0e-3          # with 1 update per 16 frames the temperature must adapt faster
   updates_per_batch: 16
+loss:
+  alpha_init: 0.05
