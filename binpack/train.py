@@ -97,7 +97,12 @@ def train(cfg, run_dir: Path) -> dict:
         return progress
     # after a resume the buffer is empty: refill it with the trained policy, not at random
     warmup = progress["frames"] < cfg.collector.init_random_frames
-    policy = RandomWarmup(actor, warmup=warmup)
+    teacher = None
+    if cfg.collector.warmup_policy != "random":
+        from binpack.heuristics import make_heuristic
+
+        teacher = make_heuristic(cfg.collector.warmup_policy, probe)
+    policy = RandomWarmup(actor, warmup=warmup, teacher=teacher)
     collector_cfg = OmegaConf.merge(cfg, {"collector": {"total_frames": remaining}})
     collector = make_collector(collector_cfg, policy, env_seed=cfg.seed + progress["frames"])
     buffer = make_replay_buffer(cfg)

@@ -1,10 +1,11 @@
-"""Mask-aware random warm-up for collectors.
+"""Mask-aware warm-up for collectors.
 
 TorchRL's ``init_random_frames`` uses a random policy built from the action spec, which
-ignores the per-step mask. :class:`RandomWarmup` wraps a policy and acts uniformly among the
-feasible actions while its ``warmup`` buffer is True; the training loop clears it after the
-warm-up frames, and because it is a buffer the change reaches collector workers with the
-weights.
+ignores the per-step mask. :class:`RandomWarmup` wraps a policy and, while its ``warmup``
+buffer is True, acts uniformly among the feasible actions, or with a ``teacher`` policy (a
+heuristic, e.g. best fit, to fill the replay buffer with good transitions); the training loop
+clears the buffer after the warm-up frames, and because it is a buffer the change reaches
+collector workers with the weights.
 
 Example:
     >>> import torch
@@ -26,11 +27,13 @@ from torch import nn
 
 
 class RandomWarmup(TensorDictModuleBase):
-    """``policy`` after the warm-up, a uniformly random feasible action during it."""
+    """``policy`` after the warm-up; during it a uniformly random feasible action, or the
+    ``teacher``'s."""
 
-    def __init__(self, policy: nn.Module, warmup: bool = True) -> None:
+    def __init__(self, policy: nn.Module, warmup: bool = True, teacher: nn.Module | None = None) -> None:
         super().__init__()
         self.policy = policy
+        object.__setattr__(self, "teacher", teacher)  # not a submodule: it has no weights to sync
         self.in_keys = list(getattr(policy, "in_keys", ["action_mask"]))
         self.out_keys = list(getattr(policy, "out_keys", ["action"]))
         self.register_buffer("warmup", torch.tensor(bool(warmup)))
@@ -38,6 +41,8 @@ class RandomWarmup(TensorDictModuleBase):
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         if not bool(self.warmup):
             return self.policy(td)
+        if self.teacher is not None:
+            return self.teacher(td)
         mask = td["action_mask"]
         scores = torch.rand(mask.shape, device=mask.device).masked_fill_(~mask, -1.0)
         td.set("action", scores.argmax(-1))
