@@ -20,7 +20,7 @@ SETTINGS = {
     "zhao": ["env.orientations=1", "env.support=zhao"],
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
-FRAMES = {"paper": 40000, "zhao": 30000, "zhao2": 30000}
+FRAMES = {"paper": 40000, "zhao": 20000, "zhao2": 20000}
 
 
 def runs() -> dict[str, list[str]]:
