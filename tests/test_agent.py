@@ -281,3 +281,24 @@ def test_training_beats_random_on_a_small_fixed_problem(agent):
         td = random_env.step(random_env.rand_action(td))["next"]
     random_utilization = td["utilization"].mean().item()
     assert progress["final_validation"] > random_utilization + 0.2, (progress, random_utilization)
+
+
+def test_terminal_states_with_no_item_keep_everything_finite():
+    """An episode whose sequence ran out shows item (0, 0, 0); planes and losses stay finite."""
+    env = PackingEnv(batch_size=2, items=[[[5, 5, 5]] * 8], container=(10, 10, 10), orientations=1,
+                     support="full", action_mode="candidates", num_candidates=8)
+    td = env.reset()
+    while not td["done"].all():
+        td["action"] = torch.zeros(2, dtype=torch.long)
+        step = env.step(td)
+        td = step["next"]
+    assert (td["item"] == 0).all()
+    agent = {"name": "diffusion", **SMALL, "critic_hidden": 16, "planes": ["height", "contact", "waste"],
+             "diffusion": {"steps": 10, "train_steps": 2}}
+    actor, critic = build_agent(agent, agent_dims(env))
+    assert torch.isfinite(actor.planes(td.clone())).all()
+    batch = step.select("state", "action_mask", "candidates", "height_map", "item", "action", ("next", "state"),
+                        ("next", "action_mask"), ("next", "candidates"), ("next", "height_map"), ("next", "item"),
+                        ("next", "reward"), ("next", "terminated"))
+    losses = PackingSACLoss(actor, critic)(batch)
+    assert all(torch.isfinite(v).all() for v in losses.values())

@@ -12,7 +12,8 @@ Besides the paper's L x W x 4 state, the encoders can read, for every orientatio
 
 They are exact functions of ``height_map`` and ``item``, computed with the env's own kernels;
 the non-mask planes are zero where the placement is infeasible (grid mode) or out of the
-container (candidates mode, whose mask is per candidate, so there is no ``mask`` plane).
+container (candidates mode, whose mask is per candidate, so there is no ``mask`` plane), and
+finite for the empty item (0, 0, 0) of an episode whose sequence has run out.
 
 Example:
     >>> import torch
@@ -100,10 +101,10 @@ class PlacementPlanes(nn.Module):
                 value = placements.z.float() / H
             elif name == "contact":
                 faces = placements.lx * placements.ly + 2 * placements.lz * (placements.lx + placements.ly)
-                value = contact_area(placements).float() / faces
+                value = contact_area(placements).float() / faces.clamp(min=1)
             else:
                 area = placements.lx * placements.ly
                 waste = area * placements.z - footprint_sum(placements.height_map, placements)
-                value = waste.float() / (area * H)
+                value = waste.float() / (area * H).clamp(min=1)
             planes.append(value * feasible if feasible is not None else value * (placements.z <= H))
         return torch.cat(planes, 1)

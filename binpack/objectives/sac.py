@@ -96,8 +96,9 @@ class PackingSACLoss(LossModule):
                 next_q = self.qvalue_network.q_values(following).min(1).values
             next_value = (next_log_p.exp() * next_mask * (next_q - alpha * next_log_p)).sum(-1)
             reward = tensordict["next", "reward"].view(-1)
-            ongoing = (~tensordict["next", "terminated"]).view(-1).float()
-            target = reward + self.gamma * ongoing * next_value
+            ongoing = ~tensordict["next", "terminated"].view(-1)
+            # where, not a product: a terminal state's value must not leak (0 * nan is nan)
+            target = reward + self.gamma * torch.where(ongoing, next_value, 0.0)
 
         q = self.qvalue_network.q_values(observation)
         action = tensordict["action"].view(-1, 1, 1).expand(-1, q.shape[1], 1)
