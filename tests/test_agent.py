@@ -3,6 +3,7 @@
 import json
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -244,34 +245,26 @@ def test_unknown_config_key_fails_clearly(tmp_path):
 @pytest.mark.parametrize("agent", ["diffusion", "categorical"])
 def test_training_beats_random_on_a_small_fixed_problem(agent):
     """Eight 2x2x2 cubes in a 4x4x4 box fill it exactly; random play leaves gaps."""
-    from omegaconf import OmegaConf
+    from hydra import compose, initialize_config_dir
 
     from binpack.train import train as run_training
 
     cubes = [[[2, 2, 2]] * 8]
-    cfg = OmegaConf.load(ROOT / "conf" / "train.yaml")
-    cfg = OmegaConf.merge(
-        {k: v for k, v in cfg.items() if k not in ("defaults", "hydra")},
-        {
-            "env": {**OmegaConf.load(ROOT / "conf" / "env" / "rs.yaml"), "items": cubes, "container": [4, 4, 4],
-                    "orientations": 1, "support": "full", "reward_scale": 10.0, "dataset": "cubes"},
-            "agent": OmegaConf.load(ROOT / "conf" / "agent" / f"{agent}.yaml"),
-            "loss": OmegaConf.load(ROOT / "conf" / "loss" / "sac.yaml"),
-            "optim": {**OmegaConf.load(ROOT / "conf" / "optim" / "paper.yaml"), "actor_lr": 1e-3, "critic_lr": 1e-3,
-                      "updates_per_batch": 8},
-            "collector": {"workers": 1, "envs_per_worker": 8, "frames_per_batch": 64, "total_frames": 2500,
-                          "init_random_frames": 256},
-            "replay": {"size": 5000},
-            "logger": {"wandb": False, "log_every": 10},
-            "validation": {"every_frames": 10**9, "num_sequences": 1, "seed": 0},
-        },
-    )
-    cfg.agent.channels, cfg.agent.embedding, cfg.agent.hidden, cfg.agent.critic_hidden = [16, 16], 64, 64, 64
+    overrides = [
+        f"agent={agent}", "env.container=[4,4,4]", "env.orientations=1", "env.support=full", "env.dataset=cubes",
+        "optim.actor_lr=1e-3", "optim.critic_lr=1e-3", "optim.updates_per_batch=8",
+        "collector.workers=1", "collector.envs_per_worker=8", "collector.frames_per_batch=64",
+        "collector.total_frames=2500", "collector.init_random_frames=256", "replay.size=5000",
+        "logger.wandb=false", "logger.log_every=10",
+        "validation.every_frames=1000000000", "validation.num_sequences=1", "validation.seed=0",
+        "agent.channels=[16,16]", "agent.embedding=64", "agent.hidden=64", "agent.critic_hidden=64",
+    ]
     if agent == "diffusion":
-        cfg.agent.diffusion.steps, cfg.agent.diffusion.train_steps = 10, 3
-        cfg.agent.diffusion.sampler = "ddim"
-        cfg.agent.diffusion.sample_steps = 3
-    import tempfile
+        overrides += ["agent.diffusion.steps=10", "agent.diffusion.train_steps=3", "agent.diffusion.sampler=ddim",
+                      "agent.diffusion.sample_steps=3"]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose(config_name="train", overrides=overrides)
+    cfg.env.items = cubes
 
     with tempfile.TemporaryDirectory() as folder:
         progress = run_training(cfg, Path(folder))
