@@ -89,9 +89,11 @@ def train(cfg, run_dir: Path) -> dict:
         print(f"resuming from {checkpoint_path} at {progress['frames']} frames")
 
     def save(path: Path) -> None:
+        progress["wall_s"] = time.perf_counter() - started
         save_checkpoint(path, env_config=env_config, agent=agent_config, config=full_config, actor=actor,
                         critic=critic, loss=loss, optimizers=optimizers, progress=progress)
 
+    started = time.perf_counter() - progress.get("wall_s", 0.0)  # wall time accumulates over resumes
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining <= 0:
         return progress
@@ -112,7 +114,6 @@ def train(cfg, run_dir: Path) -> dict:
     last_checkpoint = progress["updates"]
     recent: list[float] = []
     metrics: dict[str, float] = {}
-    started = time.perf_counter()
     from tqdm.auto import tqdm
 
     bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True)
@@ -167,7 +168,6 @@ def train(cfg, run_dir: Path) -> dict:
         save(run_dir / "best.pt")
     save(run_dir / "final.pt")
     save(checkpoint_path)
-    progress["wall_s"] = time.perf_counter() - started
     (run_dir / "progress.json").write_text(json.dumps(progress, indent=2) + "\n")
     return progress
 

@@ -4,9 +4,10 @@ For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/be
 export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/<name>.pt``
 for the six shipped ones (``paper-*``, ``zhao-*``), then evaluate it through the harness with
 the chain it was trained with and, for diffusion agents, also DDPM over all T = 100 steps (the
-paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``.
+paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``;
+a later call with other ``--variants`` adds to a run's file rather than replacing it.
 
-    python experiments/evaluate_agents.py [--only paper-rs ...] [--num 2000]
+    python experiments/evaluate_agents.py [--only paper-rs ...] [--num 2000] [--variants "DDPM T=100" ...]
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
     parser.add_argument("--num", type=int, default=2000)
+    parser.add_argument("--variants", nargs="*", choices=list(VARIANTS), default=list(VARIANTS))
     args = parser.parse_args()
     out = ROOT / "experiments" / "results" / "agents"
     out.mkdir(parents=True, exist_ok=True)
@@ -47,10 +49,14 @@ def main() -> None:
         dataset = trained["config"]["env"]["dataset"]
         preset = env_preset(dataset)
         preset.update({k: trained["env"][k] for k in ("orientations", "support", "action_mode", "num_candidates")})
-        variants = VARIANTS if trained["agent"]["name"] == "diffusion" else {"trained chain": {}}
+        chosen = args.variants if trained["agent"]["name"] == "diffusion" else ["trained chain"]
+        file = out / f"{name}.json"
+        earlier = json.loads(file.read_text()) if file.exists() else {}
+        earlier = earlier["variants"] if earlier.get("progress") == trained.get("progress") else {}
         results = {"run": name, "checkpoint": str(policy.relative_to(ROOT)), "dataset": dataset,
-                   "env": env_kwargs(preset), "progress": trained.get("progress"), "variants": {}}
-        for label, options in variants.items():
+                   "env": env_kwargs(preset), "progress": trained.get("progress"), "variants": earlier}
+        for label in chosen:
+            options = VARIANTS[label]
             summary, records = evaluate(str(policy), env_kwargs(preset), preset["test_file"], num_sequences=args.num,
                                         latency_decisions=300, policy_options=options, progress=False)
             write_evaluation(ROOT / "outputs" / "agent-eval" / name / label.replace(" ", "_"), summary, records)
@@ -59,7 +65,9 @@ def main() -> None:
                 "items_per_s", "num_sequences")}
             print(f"{name:24s} {label:14s} {100 * summary['utilization_mean']:5.1f}% {summary['items_mean']:5.1f} items "
                   f"p99 {summary['decision_ms_p99']:.2f} ms", flush=True)
-        (out / f"{name}.json").write_text(json.dumps(results, indent=2) + "\n")
+            partial = file.with_suffix(".json.partial")
+            partial.write_text(json.dumps(results, indent=2) + "\n")
+            partial.replace(file)
 
 
 if __name__ == "__main__":

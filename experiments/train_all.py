@@ -9,6 +9,7 @@ rerunning resumes unfinished runs from their ``checkpoint.pt`` and skips finishe
 from __future__ import annotations
 
 import argparse
+import json
 import subprocess
 import sys
 import time
@@ -20,7 +21,7 @@ SETTINGS = {
     "zhao": ["env.orientations=1", "env.support=zhao"],
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
-FRAMES = {"paper": 40000, "zhao": 20000, "zhao2": 20000}
+FRAMES = {"paper": 40000, "zhao": 60000, "zhao2": 20000}
 
 
 def runs() -> dict[str, list[str]]:
@@ -31,6 +32,9 @@ def runs() -> dict[str, list[str]]:
                 "+experiment=tuned_diffusion", "agent=diffusion", f"env={dataset}", *SETTINGS[setting],
                 f"collector.total_frames={FRAMES[setting]}",
             ]
+    # the paper's Table II configuration as it stands (grid actions, DDPM with T = 100), same budget
+    table["tableII-paper-rs"] = ["agent=diffusion", "env=rs", *SETTINGS["paper"],
+                                 f"collector.total_frames={FRAMES['paper']}"]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"categorical-paper-{dataset}"] = [
             "+experiment=tuned", "agent=categorical", f"env={dataset}", *SETTINGS["paper"],
@@ -44,13 +48,20 @@ def command(name: str, overrides: list[str]) -> list[str]:
             "validation.num_sequences=100", f"logger.group={name}", f"hydra.run.dir=outputs/runs/{name}"]
 
 
+def finished(name: str, overrides: list[str]) -> bool:
+    """A run is done once its progress.json reports its configured frames (a larger budget resumes it)."""
+    path = ROOT / "outputs" / "runs" / name / "progress.json"
+    frames = int(next(o for o in overrides if o.startswith("collector.total_frames=")).split("=")[1])
+    return path.exists() and json.loads(path.read_text())["frames"] >= frames
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
     parser.add_argument("--parallel", type=int, default=2)
     args = parser.parse_args()
     queue = [(name, overrides) for name, overrides in runs().items() if not args.only or name in args.only]
-    queue = [(n, o) for n, o in queue if not (ROOT / "outputs" / "runs" / n / "progress.json").exists()]
+    queue = [(n, o) for n, o in queue if not finished(n, o)]
     running: list[tuple[str, subprocess.Popen]] = []
     while queue or running:
         while queue and len(running) < args.parallel:

@@ -1,0 +1,107 @@
+"""Tables of the experiments report, from the committed result files only.
+
+Reads the heuristic comparisons (``experiments/results/{paper,zhao,zhao2}/summaries.json``),
+the agent evaluations (``experiments/results/agents/*.json``) and the published figures
+(:mod:`binpack.published`), and rewrites the blocks between ``<!-- table:NAME -->`` and
+``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper`` or ``zhao``).
+
+    python experiments/report.py
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+from binpack.published import DATASETS, TABLE_III, ZHAO_2021
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "experiments" / "results"
+README = ROOT / "experiments" / "README.md"
+HEADER = "| method | RS | CUT-1 | CUT-2 |\n|---|---|---|---|\n"
+
+
+def cell(summary: dict | None) -> str:
+    if summary is None:
+        return "–"
+    return (f"{summary['items_mean']:.1f} / {100 * summary['utilization_mean']:.1f}% / "
+            f"{summary['decision_ms_p99']:.1f} ms")
+
+
+def published_cell(pair: tuple[float | None, float]) -> str:
+    items, utilization = pair
+    return f"{items:.1f} / {utilization:.1f}%" if items is not None else f"– / {utilization:.1f}%"
+
+
+def heuristic_rows(setting: str, label: str = "") -> list[str]:
+    path = RESULTS / setting / "summaries.json"
+    if not path.exists():
+        return []
+    table = json.loads(path.read_text())
+    return [f"| {name}{label} | " + " | ".join(cell(per.get(d)) for d in DATASETS) + " |"
+            for name, per in table.items()]
+
+
+def agent(run: str, variant: str) -> dict | None:
+    path = RESULTS / "agents" / f"{run}.json"
+    if not path.exists():
+        return None
+    return json.loads(path.read_text())["variants"].get(variant)
+
+
+def agent_row(label: str, runs: dict[str, str], variant: str) -> str | None:
+    cells = [agent(runs[d], variant) if d in runs else None for d in DATASETS]
+    if all(c is None for c in cells):
+        return None
+    return f"| {label} | " + " | ".join(cell(c) for c in cells) + " |"
+
+
+def paper_table() -> str:
+    rows = heuristic_rows("paper")
+    diffusion = {d: f"paper-{d}" for d in DATASETS}
+    categorical = {d: f"categorical-paper-{d}" for d in DATASETS}
+    for label, runs, variant in (
+        ("**categorical actor** (tuned)", categorical, "trained chain"),
+        ("**diffusion actor**, DDIM 5 steps (tuned)", diffusion, "trained chain"),
+        ("**diffusion actor**, DDPM T = 100 (tuned)", diffusion, "DDPM T=100"),
+        ("**diffusion actor**, DDIM 5, critic best of 8 (tuned)", diffusion, "best of 8"),
+        ("diffusion actor, Table II defaults (grid, DDPM T = 100)", {"rs": "tableII-paper-rs"}, "trained chain"),
+    ):
+        row = agent_row(label, runs, variant)
+        if row:
+            rows.append(row)
+    rows += [f"| {name} *(published)* | " + " | ".join(published_cell(per[d]) for d in DATASETS) + " |"
+             for name, per in TABLE_III.items()]
+    return HEADER + "\n".join(rows) + "\n"
+
+
+def zhao_table() -> str:
+    rows = []
+    for orientations, setting in ((1, "zhao"), (2, "zhao2")):
+        suffix = f" ({orientations} or.)"
+        rows += heuristic_rows(setting, suffix)
+        row = agent_row(f"**diffusion actor**, DDIM 5 (tuned){suffix}", {d: f"{setting}-{d}" for d in DATASETS},
+                        "trained chain")
+        if row:
+            rows.append(row)
+        rows.append(f"| Zhao et al. 2021{suffix} *(published)* | "
+                    + " | ".join(published_cell(ZHAO_2021[orientations][d]) for d in DATASETS) + " |")
+    return HEADER + "\n".join(rows) + "\n"
+
+
+def main() -> None:
+    text = README.read_text()
+    for name, table in (("paper", paper_table()), ("zhao", zhao_table())):
+        pattern = re.compile(rf"(<!-- table:{name} -->\n).*?(<!-- /table:{name} -->)", re.S)
+        if not pattern.search(text):
+            raise SystemExit(f"{README} has no <!-- table:{name} --> ... <!-- /table:{name} --> block")
+        text = pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
+    partial = README.with_suffix(".md.partial")
+    partial.write_text(text)
+    partial.replace(README)
+    print(f"updated {README.relative_to(ROOT)}")
+
+
+if __name__ == "__main__":
+    main()
