@@ -295,3 +295,23 @@ def test_terminal_states_with_no_item_keep_everything_finite():
                         ("next", "reward"), ("next", "terminated"))
     losses = PackingSACLoss(actor, critic)(batch)
     assert all(torch.isfinite(v).all() for v in losses.values())
+
+
+def test_random_warmup_is_feasible_then_hands_over_to_teacher_or_policy():
+    from tensordict.nn import TensorDictModule
+
+    from binpack.heuristics import make_heuristic
+    from binpack.modules import RandomWarmup
+
+    env = PackingEnv(batch_size=64, items="rs", orientations=6, support="com", seed=3)
+    td = env.reset()
+    last = TensorDictModule(lambda m: m.shape[-1] - 1 - m.flip(-1).int().argmax(-1), ["action_mask"], ["action"])
+    warmup = RandomWarmup(last)
+    chosen = torch.stack([warmup(td.clone())["action"] for _ in range(20)])
+    assert td["action_mask"].gather(1, chosen.T).all()
+    assert chosen.unique().numel() > 64  # random, not one fixed action per env
+    teacher = make_heuristic("best_fit", env)
+    assert torch.equal(RandomWarmup(last, teacher=teacher)(td.clone())["action"], teacher(td.clone())["action"])
+    warmup.warmup.fill_(False)
+    assert torch.equal(warmup(td.clone())["action"], last(td.clone())["action"])
+    assert "warmup" in warmup.state_dict()  # a buffer: the switch reaches collector workers with the weights
