@@ -25,9 +25,16 @@ def series(run: Path, name: str) -> tuple[list[float], list[float]]:
     path = run / "logs" / "csv" / "scalars" / f"{name}.csv"
     if not path.exists():
         return [], []
+    kept: list[tuple[float, float]] = []
     with path.open() as stream:
-        rows = [r for r in csv.reader(stream) if r]
-    return [float(r[0]) for r in rows], [float(r[1]) for r in rows]
+        for row in csv.reader(stream):
+            if not row:
+                continue
+            step = float(row[0])
+            while kept and kept[-1][0] >= step:  # a run restarted from an earlier frame: its later log wins
+                kept.pop()
+            kept.append((step, float(row[1])))
+    return [s for s, _ in kept], [v for _, v in kept]
 
 
 def smooth(values: list[float], window: int = 10) -> list[float]:

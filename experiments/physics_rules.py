@@ -5,10 +5,13 @@ the evaluation harness, replay every packing in MuJoCo (``binpack.physics``, seq
 drops) and record utilisation against the stable fraction. Writes
 ``experiments/results/physics/physics.json``, ``table.md`` and ``tradeoff.png``.
 
-    python experiments/physics_rules.py --policies dbl checkpoints/paper-rs.pt --num 2000
+    python experiments/physics_rules.py --policies dbl --num 2000
+    python experiments/physics_rules.py --policies "checkpoints/paper-{dataset}.pt" --num 500
 
-Each (policy, dataset, rule) cell is cached in ``outputs/physics/`` (its evaluation folder
-and a ``physics.json``), so an interrupted run resumes.
+``{dataset}`` in a policy stands for the dataset (each dataset's own shipped agent). Each
+(policy, dataset, rule) cell is cached in ``outputs/physics/`` (its evaluation folder and a
+``physics.json``), so an interrupted run resumes, and the report covers every cached cell, so
+calls with different ``--num`` add up.
 """
 
 from __future__ import annotations
@@ -28,13 +31,14 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
     from binpack.evaluate import env_kwargs, evaluate, write_evaluation
     from binpack.physics import check_packings
 
-    folder = cache / Path(policy).stem / dataset / rule
+    concrete = policy.format(dataset=dataset)
+    folder = cache / Path(concrete).stem / dataset / rule
     result_path = folder / "physics.json"
     if result_path.exists():
         return json.loads(result_path.read_text())
     preset = env_preset(dataset)
     preset.update({"orientations": 6, "support": rule})
-    summary, records = evaluate(policy, env_kwargs(preset), preset["test_file"], num_sequences=num,
+    summary, records = evaluate(concrete, env_kwargs(preset), preset["test_file"], num_sequences=num,
                                 latency_decisions=20, progress=False)
     write_evaluation(folder, summary, records)
     start = time.perf_counter()
@@ -44,8 +48,14 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
         "utilization_mean": summary["utilization_mean"], "items_mean": summary["items_mean"],
         "physics_wall_s": time.perf_counter() - start, **physics,
     }
-    result_path.write_text(json.dumps(result, indent=2) + "\n")
+    partial = result_path.with_suffix(".json.partial")
+    partial.write_text(json.dumps(result, indent=2) + "\n")
+    partial.replace(result_path)
     return result
+
+
+def label(policy: str) -> str:
+    return Path(policy).stem.replace("{dataset}", "*")
 
 
 def write_report(results: list[dict], out: Path) -> None:
@@ -56,11 +66,11 @@ def write_report(results: list[dict], out: Path) -> None:
 
     out.mkdir(parents=True, exist_ok=True)
     (out / "physics.json").write_text(json.dumps(results, indent=2) + "\n")
-    lines = ["| policy | dataset | rule | utilisation | stable packings | boxes moved | mean displacement | check s |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| policy | dataset | sequences | rule | utilisation | stable packings | boxes moved | mean displacement | check s |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         lines.append(
-            f"| {Path(r['policy']).stem} | {r['dataset']} | {r['rule']} | {100 * r['utilization_mean']:.1f}% | "
+            f"| {label(r['policy'])} | {r['dataset']} | {r['num_sequences']} | {r['rule']} | {100 * r['utilization_mean']:.1f}% | "
             f"{100 * r['stable_fraction']:.1f}% | {100 * r['moved_box_fraction']:.2f}% | "
             f"{r['mean_displacement']:.4f} | {r['physics_wall_s']:.0f} |"
         )
@@ -75,7 +85,7 @@ def write_report(results: list[dict], out: Path) -> None:
                     "-", color="grey", alpha=0.4)
             for r in rows:
                 ax.scatter(100 * r["utilization_mean"], 100 * r["stable_fraction"], marker=markers[r["rule"]],
-                           label=f"{Path(policy).stem} {r['rule']}")
+                           label=f"{label(policy)} {r['rule']}")
         ax.set_title(dataset.upper().replace("CUT", "CUT-"))
         ax.set_xlabel("utilisation %")
         ax.grid(alpha=0.3)
@@ -95,14 +105,14 @@ def main() -> None:
     parser.add_argument("--cache", type=Path, default=ROOT / "outputs" / "physics")
     parser.add_argument("--out", type=Path, default=ROOT / "experiments" / "results" / "physics")
     args = parser.parse_args()
-    results = []
     for policy in args.policies:
         for dataset in args.datasets:
             for rule in args.rules:
                 result = cell(policy, dataset, rule, args.num, args.cache, args.workers)
-                results.append(result)
-                print(f"{Path(policy).stem:12s} {dataset:5s} {rule:5s} util {100 * result['utilization_mean']:5.1f}% "
+                print(f"{label(policy):12s} {dataset:5s} {rule:5s} util {100 * result['utilization_mean']:5.1f}% "
                       f"stable {100 * result['stable_fraction']:5.1f}% ({result['physics_wall_s']:.0f} s)", flush=True)
+    results = [json.loads(path.read_text()) for path in args.cache.glob("*/*/*/physics.json")]
+    results.sort(key=lambda r: (r["policy"], DATASETS.index(r["dataset"]), RULES.index(r["rule"])))
     write_report(results, args.out)
 
 
