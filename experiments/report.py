@@ -1,7 +1,9 @@
 """Tables of the experiments report, from the committed result files only.
 
 Reads the heuristic comparisons (``experiments/results/{paper,zhao,zhao2}/summaries.json``),
-the agent evaluations (``experiments/results/agents/*.json``) and the published figures
+the agent evaluations (``experiments/results/agents/*.json``), the decision latencies measured
+in one quiet pass (``experiments/results/latency.json``, preferred over the evaluations' own
+when present; see ``experiments/latency.py``) and the published figures
 (:mod:`binpack.published`), and rewrites the blocks between ``<!-- table:NAME -->`` and
 ``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper`` or ``zhao``).
 
@@ -22,11 +24,15 @@ README = ROOT / "experiments" / "README.md"
 HEADER = "| method | RS | CUT-1 | CUT-2 |\n|---|---|---|---|\n"
 
 
-def cell(summary: dict | None) -> str:
+LATENCY_FILE = RESULTS / "latency.json"
+LATENCY = json.loads(LATENCY_FILE.read_text())["latency"] if LATENCY_FILE.exists() else {}
+
+
+def cell(summary: dict | None, key: str) -> str:
     if summary is None:
         return "–"
-    return (f"{summary['items_mean']:.1f} / {100 * summary['utilization_mean']:.1f}% / "
-            f"{summary['decision_ms_p99']:.1f} ms")
+    p99 = LATENCY.get(key, summary)["decision_ms_p99"]
+    return f"{summary['items_mean']:.1f} / {100 * summary['utilization_mean']:.1f}% / {p99:.1f} ms"
 
 
 def published_cell(pair: tuple[float | None, float]) -> str:
@@ -39,7 +45,7 @@ def heuristic_rows(setting: str, label: str = "") -> list[str]:
     if not path.exists():
         return []
     table = json.loads(path.read_text())
-    return [f"| {name}{label} | " + " | ".join(cell(per.get(d)) for d in DATASETS) + " |"
+    return [f"| {name}{label} | " + " | ".join(cell(per.get(d), f"{setting}/{d}/{name}") for d in DATASETS) + " |"
             for name, per in table.items()]
 
 
@@ -54,7 +60,8 @@ def agent_row(label: str, runs: dict[str, str], variant: str) -> str | None:
     cells = [agent(runs[d], variant) if d in runs else None for d in DATASETS]
     if all(c is None for c in cells):
         return None
-    return f"| {label} | " + " | ".join(cell(c) for c in cells) + " |"
+    keys = [f"agents/{runs.get(d)}/{variant}" for d in DATASETS]
+    return f"| {label} | " + " | ".join(cell(c, k) for c, k in zip(cells, keys)) + " |"
 
 
 def paper_table() -> str:
