@@ -91,6 +91,30 @@ def env_kwargs(env_cfg: Any) -> dict:
     return kwargs
 
 
+TRAINED_ENV_KEYS = ("container", "orientations", "support", "support_params", "action_mode", "num_candidates",
+                    "lookahead", "weights", "load_order")
+
+
+def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozenset()) -> dict:
+    """``env_config`` with the settings a checkpoint policy was trained in (orientations, support
+    rule, action space, ...) in place of the preset's, except the keys in ``explicit`` (those the
+    user set on the command line). Other policies get ``env_config`` unchanged.
+
+    Example:
+        >>> trained_env({"orientations": 6}, "dbl")
+        {'orientations': 6}
+    """
+    if not str(policy_spec).endswith(".pt"):
+        return env_config
+    from binpack.checkpoint import load_checkpoint
+
+    trained = load_checkpoint(resolve_path(policy_spec))["env"]
+    adopted = {k: trained[k] for k in TRAINED_ENV_KEYS if k in trained and k not in explicit}
+    if "container" in adopted:
+        adopted["container"] = tuple(adopted["container"])
+    return {**env_config, **adopted}
+
+
 def _plain(cfg: Any) -> Any:
     try:
         from omegaconf import OmegaConf
@@ -350,6 +374,7 @@ def register_resolvers() -> None:
 
 def _hydra_main() -> None:
     import hydra
+    from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig
 
     register_resolvers()
@@ -357,10 +382,17 @@ def _hydra_main() -> None:
     @hydra.main(config_path=str(REPO_ROOT / "conf"), config_name="evaluate", version_base="1.3")
     def main(cfg: DictConfig) -> None:
         data_path = cfg.data.path if cfg.data.path is not None else cfg.env.test_file
+        explicit = {o.lstrip("+~").split("=")[0].removeprefix("env.") for o in HydraConfig.get().overrides.task
+                    if o.lstrip("+~").startswith("env.")}
         with exit_on_bad_input("binpack.evaluate"):
+            env_config = env_kwargs(cfg.env)
+            adopted = trained_env(env_config, str(cfg.policy), explicit)
+            changed = {k: v for k, v in adopted.items() if v != env_config.get(k)}
+            if changed:
+                print(f"env settings of the checkpoint (override with env.KEY=...): {changed}")
             summary, records = evaluate(
                 str(cfg.policy),
-                env_kwargs(cfg.env),
+                adopted,
                 data_path,
                 num_sequences=cfg.eval.num_sequences,
                 batch_size=cfg.eval.batch_size,

@@ -217,13 +217,15 @@ def test_tiny_training_run_writes_a_checkpoint_that_round_trips_and_resumes(tmp_
     first = json.loads((run / "progress.json").read_text())
     assert first["frames"] >= 256
     evaluation = subprocess.run(
-        [sys.executable, "-m", "binpack.evaluate", f"policy={run / 'final.pt'}", "env=cut1", "env.orientations=2",
-         "env.support=zhao", "eval.num_sequences=5", "eval.latency_decisions=5", "eval.progress=false",
-         f"eval.out={tmp_path / 'eval'}"],
+        [sys.executable, "-m", "binpack.evaluate", f"policy={run / 'final.pt'}", "env=cut1", "eval.num_sequences=5",
+         "eval.latency_decisions=5", "eval.progress=false", f"eval.out={tmp_path / 'eval'}"],
         capture_output=True, text=True, cwd=ROOT, timeout=300,
     )
     assert evaluation.returncode == 0, evaluation.stderr[-3000:]
-    assert json.loads((tmp_path / "eval" / "summary.json").read_text())["num_sequences"] == 5
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert summary["num_sequences"] == 5
+    # the preset says 6 orientations and `com`: the checkpoint's own settings win unless set explicitly
+    assert (summary["env"]["orientations"], summary["env"]["support"]) == (2, "zhao")
     mismatch = subprocess.run(
         [sys.executable, "-m", "binpack.evaluate", f"policy={run / 'final.pt'}", "env=cut1", "env.container=[8,8,8]",
          "eval.num_sequences=2", "eval.progress=false", f"eval.out={tmp_path / 'eval2'}"],
@@ -233,7 +235,9 @@ def test_tiny_training_run_writes_a_checkpoint_that_round_trips_and_resumes(tmp_
     resumed = train(run, "env=cut1", "env.orientations=2", "env.support=zhao", "collector.total_frames=512")
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert "resuming from" in resumed.stdout
-    assert json.loads((run / "progress.json").read_text())["frames"] >= 512
+    second = json.loads((run / "progress.json").read_text())
+    assert second["frames"] >= 512
+    assert second["wall_s"] > first["wall_s"]  # wall time accumulates over the resume
 
 
 def test_unknown_config_key_fails_clearly(tmp_path):
