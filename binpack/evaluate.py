@@ -115,6 +115,19 @@ def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozens
     return {**env_config, **adopted}
 
 
+def physics_options(physics: bool | dict | None) -> dict | None:
+    """``eval.physics`` as given (``true``/``false``, or a mapping with ``enabled`` and the
+    options of :func:`binpack.physics.check_packings`) -> those options, or None when off.
+
+    Example:
+        >>> physics_options(True), physics_options({"enabled": False, "workers": 2})
+        ({'enabled': True}, None)
+    """
+    if physics is None or isinstance(physics, bool):
+        return {"enabled": True} if physics else None
+    return dict(physics) if physics.get("enabled", False) else None
+
+
 def _plain(cfg: Any) -> Any:
     try:
         from omegaconf import OmegaConf
@@ -399,7 +412,7 @@ def _hydra_main() -> None:
                 latency_decisions=cfg.eval.latency_decisions,
                 policy_options=_plain(cfg.policy_options),
                 progress=cfg.eval.progress,
-                physics=_plain(cfg.eval.physics) if cfg.eval.physics.enabled else None,
+                physics=physics_options(_plain(cfg.eval.physics)),
             )
         out = Path(cfg.eval.out)
         write_evaluation(out, summary, records)

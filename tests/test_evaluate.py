@@ -132,3 +132,16 @@ def test_cli_end_to_end(tmp_path):
 def test_too_many_sequences_requested_fails():
     with pytest.raises(ValueError, match="fewer than num_sequences"):
         evaluate("dbl", SETTING, CUT1, num_sequences=2001, progress=False)
+
+
+@pytest.mark.parametrize("switch", [["eval.physics=true"], ["eval.physics.enabled=true", "eval.physics.workers=1"]])
+def test_cli_physics_switch_adds_the_stability_check(tmp_path, switch):
+    pytest.importorskip("mujoco")
+    result = subprocess.run(
+        [sys.executable, "-m", "binpack.evaluate", "policy=dbl", f"eval.out={tmp_path / 'out'}", "eval.num_sequences=2",
+         "eval.latency_decisions=5", "eval.progress=false", *switch],
+        capture_output=True, text=True, cwd=ROOT,
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    physics = json.loads((tmp_path / "out" / "summary.json").read_text())["physics"]
+    assert physics["n_packings"] == 2 and 0.0 <= physics["stable_fraction"] <= 1.0
