@@ -5,7 +5,8 @@ the agent evaluations (``experiments/results/agents/*.json``), the decision late
 in one quiet pass (``experiments/results/latency.json``, preferred over the evaluations' own
 when present; see ``experiments/latency.py``) and the published figures
 (:mod:`binpack.published`), and rewrites the blocks between ``<!-- table:NAME -->`` and
-``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper`` or ``zhao``).
+``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper``, ``zhao``, or
+``physics``, the latter copied from ``results/physics/table.md``).
 
     python experiments/report.py
 """
@@ -99,7 +100,11 @@ def zhao_table() -> str:
 
 def main() -> None:
     text = README.read_text()
-    for name, table in (("paper", paper_table()), ("zhao", zhao_table())):
+    physics = RESULTS / "physics" / "table.md"
+    tables = [("paper", paper_table()), ("zhao", zhao_table())]
+    if physics.exists():
+        tables.append(("physics", physics.read_text()))
+    for name, table in tables:
         pattern = re.compile(rf"(<!-- table:{name} -->\n).*?(<!-- /table:{name} -->)", re.S)
         if not pattern.search(text):
             raise SystemExit(f"{README} has no <!-- table:{name} --> ... <!-- /table:{name} --> block")
