@@ -22,7 +22,7 @@ from pathlib import Path
 import torch
 
 from binpack.envs import PackingEnv
-from binpack.evaluate import decision_latency
+from binpack.evaluate import decision_latency, write_atomic
 from binpack.factory import agent_dims, build_agent
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,10 +88,7 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=6000)
     args = parser.parse_args()
     results = {"machine": platform.platform(), "latency": latency(args.decisions), "training": training(args.frames)}
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    temporary = args.out.with_suffix(".tmp")
-    temporary.write_text(json.dumps(results, indent=2) + "\n")
-    temporary.replace(args.out)
+    write_atomic(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
 
 

@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from binpack.envs import PackingEnv  # noqa: E402
+from binpack.evaluate import write_atomic  # noqa: E402
 from reference import ReferencePackingEnv  # noqa: E402
 
 
@@ -104,10 +105,7 @@ def main() -> None:
                 f"state {point['state_mb']:.1f} MB)",
                 flush=True,
             )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    temporary = args.out.with_suffix(".tmp")
-    temporary.write_text(json.dumps(results, indent=2))
-    temporary.replace(args.out)
+    write_atomic(args.out, json.dumps(results, indent=2))
     print(f"wrote {args.out}")
 
 

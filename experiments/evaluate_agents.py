@@ -28,7 +28,7 @@ VARIANTS = {
 def main() -> None:
     from binpack.checkpoint import export, load_checkpoint
     from binpack.compare import env_preset
-    from binpack.evaluate import env_kwargs, evaluate, write_evaluation
+    from binpack.evaluate import env_kwargs, evaluate, write_atomic, write_evaluation
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
@@ -65,9 +65,7 @@ def main() -> None:
                 "items_per_s", "num_sequences")}
             print(f"{name:24s} {label:14s} {100 * summary['utilization_mean']:5.1f}% {summary['items_mean']:5.1f} items "
                   f"p99 {summary['decision_ms_p99']:.2f} ms", flush=True)
-            partial = file.with_suffix(".json.partial")
-            partial.write_text(json.dumps(results, indent=2) + "\n")
-            partial.replace(file)
+            write_atomic(file, json.dumps(results, indent=2) + "\n")
 
 
 if __name__ == "__main__":

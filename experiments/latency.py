@@ -45,7 +45,7 @@ def entries() -> dict[str, tuple[str, dict, str, dict]]:
 
 def main() -> None:
     from binpack.envs import PackingEnv
-    from binpack.evaluate import decision_latency, load_policy
+    from binpack.evaluate import decision_latency, load_policy, write_atomic
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--decisions", type=int, default=300)
@@ -69,9 +69,7 @@ def main() -> None:
     result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
                           "load_average_1min_before_end": os.getloadavg()[0]},
               "decisions": args.decisions, "latency": measured}
-    partial = args.out.with_suffix(".json.partial")
-    partial.write_text(json.dumps(result, indent=2) + "\n")
-    partial.replace(args.out)
+    write_atomic(args.out, json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out.relative_to(ROOT)}")
 
 

@@ -29,7 +29,7 @@ DATASETS = ("rs", "cut1", "cut2")
 def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: int) -> dict:
     from binpack.checkpoint import load_checkpoint
     from binpack.compare import env_preset
-    from binpack.evaluate import env_kwargs, evaluate, write_evaluation
+    from binpack.evaluate import env_kwargs, evaluate, write_atomic, write_evaluation
     from binpack.physics import check_packings
 
     concrete = policy.format(dataset=dataset)
@@ -52,9 +52,7 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
         "utilization_mean": summary["utilization_mean"], "items_mean": summary["items_mean"],
         "physics_wall_s": time.perf_counter() - start, **physics,
     }
-    partial = result_path.with_suffix(".json.partial")
-    partial.write_text(json.dumps(result, indent=2) + "\n")
-    partial.replace(result_path)
+    write_atomic(result_path, json.dumps(result, indent=2) + "\n")
     return result
 
 

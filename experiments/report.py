@@ -17,6 +17,7 @@ import json
 import re
 from pathlib import Path
 
+from binpack.evaluate import write_atomic
 from binpack.published import DATASETS, TABLE_III, ZHAO_2021
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -109,9 +110,7 @@ def main() -> None:
         if not pattern.search(text):
             raise SystemExit(f"{README} has no <!-- table:{name} --> ... <!-- /table:{name} --> block")
         text = pattern.sub(lambda m: m.group(1) + table + m.group(2), text)
-    partial = README.with_suffix(".md.partial")
-    partial.write_text(text)
-    partial.replace(README)
+    write_atomic(README, text)
     print(f"updated {README.relative_to(ROOT)}")
 
 
