@@ -28,7 +28,7 @@ VARIANTS = {
 def main() -> None:
     from binpack.checkpoint import export, load_checkpoint
     from binpack.compare import env_preset
-    from binpack.evaluate import env_kwargs, evaluate, write_atomic, write_evaluation
+    from binpack.evaluate import env_kwargs, evaluate, trained_env, write_atomic, write_evaluation
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
@@ -48,16 +48,16 @@ def main() -> None:
         trained = load_checkpoint(policy)
         dataset = trained["config"]["env"]["dataset"]
         preset = env_preset(dataset)
-        preset.update({k: trained["env"][k] for k in ("orientations", "support", "action_mode", "num_candidates")})
+        env = trained_env(env_kwargs(preset), str(policy))
         chosen = args.variants if trained["agent"]["name"] == "diffusion" else ["trained chain"]
         file = out / f"{name}.json"
         earlier = json.loads(file.read_text()) if file.exists() else {}
         earlier = earlier["variants"] if earlier.get("progress") == trained.get("progress") else {}
         results = {"run": name, "checkpoint": str(policy.relative_to(ROOT)), "dataset": dataset,
-                   "env": env_kwargs(preset), "progress": trained.get("progress"), "variants": earlier}
+                   "env": env, "progress": trained.get("progress"), "variants": earlier}
         for label in chosen:
             options = VARIANTS[label]
-            summary, records = evaluate(str(policy), env_kwargs(preset), preset["test_file"], num_sequences=args.num,
+            summary, records = evaluate(str(policy), env, preset["test_file"], num_sequences=args.num,
                                         latency_decisions=300, policy_options=options, progress=False)
             write_evaluation(ROOT / "outputs" / "agent-eval" / name / label.replace(" ", "_"), summary, records)
             results["variants"][label] = {k: summary[k] for k in (

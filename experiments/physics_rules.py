@@ -27,9 +27,8 @@ DATASETS = ("rs", "cut1", "cut2")
 
 
 def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: int) -> dict:
-    from binpack.checkpoint import load_checkpoint
     from binpack.compare import env_preset
-    from binpack.evaluate import env_kwargs, evaluate, write_atomic, write_evaluation
+    from binpack.evaluate import env_kwargs, evaluate, trained_env, write_atomic, write_evaluation
     from binpack.physics import check_packings
 
     concrete = policy.format(dataset=dataset)
@@ -38,11 +37,10 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
     if result_path.exists():
         return json.loads(result_path.read_text())
     preset = env_preset(dataset)
-    if concrete.endswith(".pt"):  # an agent acts in the action space it was trained in
-        trained = load_checkpoint(concrete)["env"]
-        preset.update({k: trained[k] for k in ("action_mode", "num_candidates")})
-    preset.update({"orientations": 6, "support": rule})
-    summary, records = evaluate(concrete, env_kwargs(preset), preset["test_file"], num_sequences=num,
+    # an agent acts in the action space it was trained in; the study sets orientations and rule
+    env = trained_env(env_kwargs({**preset, "orientations": 6, "support": rule}), concrete,
+                      explicit={"orientations", "support"})
+    summary, records = evaluate(concrete, env, preset["test_file"], num_sequences=num,
                                 latency_decisions=20, progress=False)
     write_evaluation(folder, summary, records)
     start = time.perf_counter()
