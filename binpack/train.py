@@ -75,7 +75,7 @@ def train(cfg, run_dir: Path) -> dict:
     optimizers = make_optimizers(cfg, loss)
     progress = {"frames": 0, "updates": 0, "best_validation": -1.0, "episodes": 0}
     checkpoint_path = run_dir / "checkpoint.pt"
-    env_config = {**env_kwargs(cfg.env), "container": list(probe.container), "items": cfg.env.items}
+    env_config = {**env_kwargs(cfg.env), "container": list(probe.container), "items": cfg.env["items"]}
     agent_config = OmegaConf.to_container(cfg.agent, resolve=True)
     full_config = OmegaConf.to_container(cfg, resolve=True)
     if cfg.resume and checkpoint_path.exists():
