@@ -16,19 +16,21 @@ Library use:
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 
-from binpack.evaluate import REPO_ROOT, env_kwargs, evaluate, exit_on_bad_input, write_atomic, write_evaluation
+from binpack.evaluate import CONFIG_DIR, env_kwargs, evaluate, exit_on_bad_input, write_atomic, write_evaluation
 from binpack.published import TABLE_III, ZHAO_2021
 
 NAMES = {"rs": "RS", "cut1": "CUT-1", "cut2": "CUT-2"}
+log = logging.getLogger(__name__)  # under Hydra: the console and runs_dir/compare.log
 
 
 def env_preset(dataset: str) -> dict:
-    """The ``conf/env/<dataset>.yaml`` preset as a plain dict."""
+    """The ``conf/env/<dataset>.yaml`` preset as a plain dict (from the installed package's copy too)."""
     from omegaconf import OmegaConf
 
-    path = REPO_ROOT / "conf" / "env" / f"{dataset}.yaml"
+    path = CONFIG_DIR / "env" / f"{dataset}.yaml"
     if not path.exists():
         raise ValueError(f"unknown dataset {dataset!r}; expected one of {sorted(NAMES)}")
     return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
@@ -36,6 +38,7 @@ def env_preset(dataset: str) -> dict:
 
 def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_dir: Path) -> dict:
     """{policy: {dataset: summary}}, evaluating what ``runs_dir`` does not hold yet."""
+    check_comparison(policies, datasets, eval_options)
     rows: dict = {}
     for dataset in datasets:
         preset = env_preset(dataset)
@@ -49,12 +52,36 @@ def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_d
                 summary, records = evaluate(policy, env_kwargs(preset), preset["test_file"], **eval_options)
                 write_evaluation(folder, summary, records)
             rows.setdefault(policy, {})[dataset] = summary
-            print(
-                f"{NAMES[dataset]:6s} {policy:24s} {100 * summary['utilization_mean']:5.1f}% "
-                f"{summary['items_mean']:5.1f} items  p99 {summary['decision_ms_p99']:.2f} ms",
-                flush=True,
-            )
+            log.info("%-6s %-24s %5.1f%% %5.1f items  p99 %.2f ms", NAMES[dataset], policy,
+                     100 * summary["utilization_mean"], summary["items_mean"], summary["decision_ms_p99"])
     return rows
+
+
+def check_comparison(policies, datasets, eval_options: dict) -> None:
+    """Raise ``ValueError`` naming the problem before anything is evaluated: an unknown
+    dataset, policy or ``eval`` option, or no latency pass (the table reports p99)."""
+    import inspect
+
+    from binpack.evaluate import resolve_path
+    from binpack.heuristics import HEURISTICS
+
+    for name, values in (("policies", policies), ("datasets", datasets)):
+        if isinstance(values, str) or not all(isinstance(v, str) for v in values) or not len(values):
+            example = "dbl" if name == "policies" else "rs"
+            raise ValueError(f"{name} must be a non-empty list of names, e.g. {name}=[{example}]")
+    for dataset in datasets:
+        env_preset(dataset)
+    for policy in policies:
+        if policy not in HEURISTICS and not (policy.endswith(".pt") and resolve_path(policy).is_file()):
+            raise ValueError(f"unknown policy {policy!r}: not a heuristic ({sorted(HEURISTICS)}) nor a checkpoint file")
+    parameters = inspect.signature(evaluate).parameters
+    accepted = [k for k in parameters if k not in ("policy_spec", "env_config", "data_path")]
+    unknown = sorted(set(eval_options) - set(accepted))
+    if unknown:
+        raise ValueError(f"unknown eval options {unknown}; expected some of {accepted}")
+    latency = eval_options.get("latency_decisions", parameters["latency_decisions"].default)
+    if isinstance(latency, bool) or not isinstance(latency, int) or latency < 1:
+        raise ValueError(f"eval.latency_decisions must be an int >= 1 (the table reports p99), got {latency!r}")
 
 
 def comparison_table(rows: dict, datasets, setting_name: str) -> str:
@@ -68,7 +95,7 @@ def comparison_table(rows: dict, datasets, setting_name: str) -> str:
             s = by_dataset.get(dataset)
             cells.append(
                 "" if s is None
-                else f"{s['items_mean']:.1f} / {100 * s['utilization_mean']:.1f}% / {s['decision_ms_p99']:.2f} ms"
+                else f"{s['items_mean']:.1f} / {100 * s['utilization_mean']:.1f}% / {_p99(s)}"
             )
         lines.append(f"| {policy} | " + " | ".join(cells) + " |")
     published = []
@@ -88,6 +115,11 @@ def comparison_table(rows: dict, datasets, setting_name: str) -> str:
     return header + "\n".join(lines + published) + "\n"
 
 
+def _p99(summary: dict) -> str:
+    value = summary.get("decision_ms_p99")
+    return "n/a" if value is None else f"{value:.2f} ms"
+
+
 def _published_cell(value) -> str:
     items, utilization = value
     return f"{utilization}%" if items is None else f"{items} / {utilization}%"
@@ -97,12 +129,22 @@ def main() -> None:
     import hydra
     from omegaconf import DictConfig, OmegaConf
 
-    @hydra.main(config_path=str(REPO_ROOT / "conf"), config_name="compare", version_base="1.3")
+    import sys
+
+    from binpack.evaluate import _check_overrides
+
+    with exit_on_bad_input("binpack.compare"):
+        _check_overrides(sys.argv[1:], "compare")
+
+    @hydra.main(config_path=str(CONFIG_DIR), config_name="compare", version_base="1.3")
     def app(cfg: DictConfig) -> None:
         with exit_on_bad_input("binpack.compare"):
             if cfg.setting not in cfg.settings:
                 raise ValueError(f"unknown setting {cfg.setting!r}; expected one of {sorted(cfg.settings)}")
             setting = OmegaConf.to_container(cfg.settings[cfg.setting], resolve=True)
+            for name in ("policies", "datasets"):
+                if isinstance(cfg[name], str):
+                    raise ValueError(f"{name} must be a list, e.g. {name}=[{cfg[name]}]")
             rows = run_comparison(
                 list(cfg.policies), list(cfg.datasets), setting,
                 OmegaConf.to_container(cfg.eval, resolve=True), Path(cfg.runs_dir),

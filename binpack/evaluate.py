@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import math
 import os
 import platform
@@ -44,7 +45,17 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from binpack.envs import PackingEnv
 
+log = logging.getLogger(__name__)  # under Hydra: the console and the run folder's evaluate.log
 REPO_ROOT = Path(__file__).resolve().parents[1]
+# Where ``conf/`` (the Hydra configs) and ``data/test/`` live: inside the package in an installed
+# wheel (setup.py copies the top-level folders to binpack/conf and binpack/data at build time), at
+# the repository root beside binpack/ in the source tree and an editable install (which copy
+# nothing). The package is looked at first, so an installed binpack never takes an unrelated
+# site-packages/conf, and the tree never has a binpack/conf. The Hydra apps get CONFIG_DIR as an
+# absolute path: one string that works in both layouts, in every cwd and in launcher subprocesses
+# (a ``pkg://binpack.conf`` search path would need binpack.conf importable in the tree too).
+RESOURCE_ROOT = REPO_ROOT / "binpack" if (REPO_ROOT / "binpack" / "conf").is_dir() else REPO_ROOT
+CONFIG_DIR = RESOURCE_ROOT / "conf"
 ENV_KEYS = (
     "container", "orientations", "support", "support_params", "action_mode", "num_candidates",
     "lookahead", "weights", "load_order", "reward_scale", "item_options",
@@ -72,11 +83,12 @@ class EpisodeRecord:
 
 
 def resolve_path(path: str | os.PathLike) -> Path:
-    """A path as given, or relative to the repository root when it does not exist here."""
+    """A path as given, or relative to :data:`RESOURCE_ROOT` (the repository root, or the installed
+    package, which ships ``data/test``) when it does not exist here."""
     path = Path(path)
     if path.exists() or path.is_absolute():
         return path
-    candidate = REPO_ROOT / path
+    candidate = RESOURCE_ROOT / path
     return candidate if candidate.exists() else path
 
 
@@ -125,6 +137,8 @@ def physics_options(physics: bool | dict | None) -> dict | None:
     """
     if physics is None or isinstance(physics, bool):
         return {"enabled": True} if physics else None
+    if not hasattr(physics, "get"):
+        raise ValueError(f"eval.physics must be true, false or a mapping of options, got {physics!r}")
     return dict(physics) if physics.get("enabled", False) else None
 
 
@@ -212,7 +226,11 @@ def decision_latency(
     make_env: Callable[[], PackingEnv],
     decisions: int = 200,
 ) -> dict:
-    """Latency of single decisions (batch 1, one CPU thread): p50/p99/mean in ms."""
+    """Latency of single decisions (batch 1, one CPU thread): p50/p99/mean in ms (None for
+    ``decisions=0``, which measures nothing)."""
+    decisions = _require_int("latency_decisions", decisions, minimum=0)
+    if decisions == 0:
+        return {"decision_ms_p50": None, "decision_ms_p99": None, "decision_ms_mean": None, "decisions": 0}
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     env = make_env()
@@ -271,11 +289,22 @@ def markdown_table(summary: dict) -> str:
         ("sequences", summary["num_sequences"]),
         ("utilisation", f"{100 * summary['utilization_mean']:.1f}% ± {100 * summary['utilization_std']:.1f}"),
         ("#items", f"{summary['items_mean']:.2f}"),
-        ("decision ms p50 / p99", f"{summary['decision_ms_p50']:.3f} / {summary['decision_ms_p99']:.3f}"),
+        ("decision ms p50 / p99", f"{_ms(summary.get('decision_ms_p50'))} / {_ms(summary.get('decision_ms_p99'))}"),
         ("items/s (batched)", f"{summary['items_per_s']:.0f}"),
         ("wall s", f"{summary['wall_s']:.1f}"),
     ]
     return "| metric | value |\n|---|---|\n" + "\n".join(f"| {k} | {v} |" for k, v in rows) + "\n"
+
+
+def _ms(value) -> str:
+    """A latency in ms for a table (``n/a`` when it was not measured)."""
+    return "n/a" if value is None else f"{value:.3f}"
+
+
+def _require_int(name: str, value, minimum: int) -> int:
+    from binpack.envs.items import require_int
+
+    return require_int(name, value, minimum=minimum)
 
 
 def write_atomic(path: Path, text: str) -> None:
@@ -299,18 +328,22 @@ def exit_on_bad_input(program: str):
         yield
     except (ValueError, FileNotFoundError, KeyError) as error:
         message = error.args[0] if isinstance(error, KeyError) and error.args else error
+        message = " ".join(str(message).split()) or type(error).__name__  # one line
         print(f"{program}: error: {message}", file=sys.stderr)
         raise SystemExit(2) from None
 
 
-def write_evaluation(out: Path, summary: dict, records: list[EpisodeRecord]) -> None:
-    """placements.jsonl and table.md first, summary.json last (its presence means complete)."""
+def write_evaluation(out: Path, summary: dict, records: list[EpisodeRecord], extra: dict | None = None) -> None:
+    """placements.jsonl, table.md and ``extra`` (``{relative path: text}``, e.g. the run's
+    ``.hydra`` record) first, summary.json last (its presence means complete)."""
     out = Path(out)
     summary_path = out / "summary.json"
     if summary_path.exists():
         summary_path.unlink()  # a stale summary must not describe new placements
     write_atomic(out / "placements.jsonl", "".join(json.dumps(r.to_json()) + "\n" for r in records))
     write_atomic(out / "table.md", markdown_table(summary))
+    for name, text in (extra or {}).items():
+        write_atomic(out / name, text)
     write_atomic(summary_path, json.dumps(summary, indent=2) + "\n")
 
 
@@ -318,6 +351,8 @@ def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
     """A heuristic by name, or a trained agent from a checkpoint path (``*.pt``)."""
     from binpack.heuristics import HEURISTICS, make_heuristic
 
+    if options is not None and not hasattr(options, "keys"):
+        raise ValueError(f"policy_options must be a mapping, got {options!r}")
     options = dict(options or {})
     if spec in HEURISTICS:
         return make_heuristic(spec, env, **options)
@@ -340,9 +375,16 @@ def evaluate(
     progress: bool = True,
     physics: dict | None = None,
 ) -> tuple[dict, list[EpisodeRecord]]:
-    """Evaluate a policy on the first ``num_sequences`` sequences of ``data_path``."""
-    if num_sequences < 1:
-        raise ValueError(f"num_sequences must be >= 1, got {num_sequences}")
+    """Evaluate a policy on the first ``num_sequences`` sequences of ``data_path``.
+
+    Every option is checked before anything is played; ``latency_decisions=0`` skips the
+    latency pass (the summary's latency entries are then None)."""
+    num_sequences = _require_int("num_sequences", num_sequences, minimum=1)
+    batch_size = _require_int("batch_size", batch_size, minimum=1)
+    latency_decisions = _require_int("latency_decisions", latency_decisions, minimum=0)
+    if not isinstance(progress, bool):
+        raise ValueError(f"progress must be true or false, got {progress!r}")
+    physics_check = _physics_check(physics)
     data = resolve_path(data_path)
     start = time.perf_counter()
     env = PackingEnv(batch_size=min(batch_size, num_sequences), items=str(data), **env_config)
@@ -355,7 +397,7 @@ def evaluate(
     def single_env():
         return PackingEnv(batch_size=1, items=str(data), **env_config)
 
-    latency_policy = load_policy(policy_spec, single_env(), policy_options)
+    latency_policy = load_policy(policy_spec, single_env(), policy_options) if latency_decisions else None
     summary = {
         "policy": policy_spec,
         "data": str(data_path),
@@ -363,15 +405,43 @@ def evaluate(
         **summarize(records, episodes_wall),
         **decision_latency(latency_policy, single_env, latency_decisions),
     }
-    if physics is not None and physics.get("enabled", False):
-        from binpack.physics import check_packings
-
-        options = {k: v for k, v in physics.items() if k != "enabled"}
+    if physics_check is not None:
+        check_packings, options = physics_check
         _, aggregate = check_packings(env.container, [r.placements for r in records], **options)
         summary["physics"] = aggregate
     summary["wall_s"] = time.perf_counter() - start
     summary["machine"] = {"platform": platform.platform(), "torch_threads": torch.get_num_threads()}
     return summary, records
+
+
+def _physics_check(physics: dict | None):
+    """``(check_packings, options)`` when the physics check is on, after checking that MuJoCo
+    imports and that the options are known (so a bad setting fails before anything is played)."""
+    if physics is None:
+        return None
+    if not hasattr(physics, "get"):
+        raise ValueError(f"physics must be a mapping of options, got {physics!r}")
+    if not physics.get("enabled", False):
+        return None
+    import inspect
+
+    from binpack import physics as module  # (imports MuJoCo only when used)
+
+    options = {k: v for k, v in physics.items() if k != "enabled"}
+    parameters = inspect.signature(module.check_packings).parameters
+    accepted = [name for name, p in parameters.items() if p.kind == p.KEYWORD_ONLY]
+    unknown = sorted(set(options) - set(accepted))
+    if unknown:
+        raise ValueError(f"unknown eval.physics options {unknown}; expected some of {['enabled', *accepted]}")
+    if "mode" in options and options["mode"] not in module.MODES:
+        raise ValueError(f"eval.physics.mode must be one of {list(module.MODES)}, got {options['mode']!r}")
+    if "workers" in options:
+        _require_int("eval.physics.workers", options["workers"], minimum=0)
+    try:
+        module._import_mujoco()
+    except ImportError as error:
+        raise ValueError(f"eval.physics is on, but {error}") from None
+    return module.check_packings, options
 
 
 def policy_name(spec: str) -> str:
@@ -391,18 +461,24 @@ def _hydra_main() -> None:
     from omegaconf import DictConfig
 
     register_resolvers()
+    with exit_on_bad_input("binpack.evaluate"):
+        _check_overrides(sys.argv[1:], "evaluate")
+    run: dict = {}  # what the task records for the end of the run (below)
 
-    @hydra.main(config_path=str(REPO_ROOT / "conf"), config_name="evaluate", version_base="1.3")
+    @hydra.main(config_path=str(CONFIG_DIR), config_name="evaluate", version_base="1.3")
     def main(cfg: DictConfig) -> None:
         data_path = cfg.data.path if cfg.data.path is not None else cfg.env.test_file
         explicit = {o.lstrip("+~").split("=")[0].removeprefix("env.") for o in HydraConfig.get().overrides.task
                     if o.lstrip("+~").startswith("env.")}
+        run["hydra"] = HydraConfig.get()
         with exit_on_bad_input("binpack.evaluate"):
+            if not isinstance(cfg.eval.out, str) or (Path(cfg.eval.out).exists() and not Path(cfg.eval.out).is_dir()):
+                raise ValueError(f"eval.out must name a folder, got {cfg.eval.out!r}")
             env_config = env_kwargs(cfg.env)
             adopted = trained_env(env_config, str(cfg.policy), explicit)
-            changed = {k: v for k, v in adopted.items() if v != env_config.get(k)}
+            changed = {k: adopted[k] for k in TRAINED_ENV_KEYS if k in adopted and adopted[k] != env_config.get(k)}
             if changed:
-                print(f"env settings of the checkpoint (override with env.KEY=...): {changed}")
+                log.info("env settings of the checkpoint (override with env.KEY=...): %s", changed)
             summary, records = evaluate(
                 str(cfg.policy),
                 adopted,
@@ -415,11 +491,93 @@ def _hydra_main() -> None:
                 physics=physics_options(_plain(cfg.eval.physics)),
             )
         out = Path(cfg.eval.out)
-        write_evaluation(out, summary, records)
+        with exit_on_bad_input("binpack.evaluate"):
+            try:
+                write_evaluation(out, summary, records, extra=_run_record(cfg, run["hydra"]))
+            except OSError as error:
+                raise ValueError(f"cannot write the results to {out}: {error}") from None
+        run["out"] = out
         print(markdown_table(summary))
-        print(f"wrote {out / 'summary.json'}, {out / 'placements.jsonl'}, {out / 'table.md'}")
+        log.info("wrote %s, %s, %s", out / "summary.json", out / "placements.jsonl", out / "table.md")
 
-    main()
+    try:
+        main()
+    finally:
+        _finish_run(run)
+
+
+# Hydra's run dir of ``binpack.evaluate`` (conf/evaluate.yaml) is a scratch folder here; eval.out
+# receives the run's .hydra record and log only when the run completes.
+SCRATCH_ROOT = Path(tempfile.gettempdir()) / "binpack-evaluate"
+
+
+def _check_overrides(args: list[str], config_name: str) -> None:
+    """Compose the config with the command line's overrides, so that an unknown key, a bad
+    override or a missing config group fails as one ``ValueError`` before Hydra starts (Hydra
+    itself reports those over several lines, with status 1). Command lines with Hydra flags
+    (``--multirun``, ``--cfg``, ...) are left to Hydra."""
+    if any(arg.startswith("-") for arg in args):
+        return
+    from hydra import compose, initialize_config_dir
+    from hydra.errors import HydraException
+    from omegaconf import OmegaConf
+    from omegaconf.errors import OmegaConfBaseException
+
+    try:
+        with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
+            cfg = compose(config_name, overrides=list(args))
+            OmegaConf.to_container(cfg, resolve=True)
+    except (HydraException, OmegaConfBaseException) as error:
+        lines = []
+        for part in (error, error.__cause__):
+            if part is None:
+                continue
+            text = str(part).split("Config search path:")[0]
+            lines += [line.strip() for line in text.splitlines()[: None if part is error else 1] if line.strip()]
+        raise ValueError(" ".join(dict.fromkeys(lines)) or type(error).__name__) from None
+
+
+def _run_record(cfg, hydra_cfg) -> dict:
+    """The run's ``.hydra`` record (what Hydra writes with ``output_subdir``) and log so far, as
+    ``{relative path: text}`` for :func:`write_evaluation`."""
+    from omegaconf import OmegaConf
+
+    record = {
+        ".hydra/config.yaml": OmegaConf.to_yaml(cfg),
+        ".hydra/hydra.yaml": OmegaConf.to_yaml(OmegaConf.create({"hydra": OmegaConf.to_container(hydra_cfg)})),
+        ".hydra/overrides.yaml": OmegaConf.to_yaml(hydra_cfg.overrides.task),
+    }
+    log_text = _run_log(hydra_cfg)
+    if log_text is not None:
+        record[f"{hydra_cfg.job.name}.log"] = log_text
+    return record
+
+
+def _run_log(hydra_cfg) -> str | None:
+    """The text of the run's log file in Hydra's run dir (None without one)."""
+    for handler in logging.getLogger().handlers:
+        handler.flush()
+    path = Path(hydra_cfg.runtime.output_dir) / f"{hydra_cfg.job.name}.log"
+    return path.read_text() if path.is_file() else None
+
+
+def _finish_run(run: dict) -> None:
+    """After the Hydra app: refresh the completed run's log in eval.out (it has the last lines
+    now) and remove the scratch run dir (only one under :data:`SCRATCH_ROOT`)."""
+    hydra_cfg = run.get("hydra")
+    if hydra_cfg is None:
+        return
+    output_dir = Path(hydra_cfg.runtime.output_dir).resolve()
+    log_name = f"{hydra_cfg.job.name}.log"
+    if "out" in run and (Path(run["out"]).resolve() / log_name) != output_dir / log_name:
+        with contextlib.suppress(OSError):
+            text = _run_log(hydra_cfg)
+            if text is not None:
+                write_atomic(Path(run["out"]) / log_name, text)
+    if SCRATCH_ROOT.resolve() in output_dir.parents:
+        import shutil
+
+        shutil.rmtree(output_dir, ignore_errors=True)
 
 
 if __name__ == "__main__":

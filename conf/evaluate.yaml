@@ -18,9 +18,12 @@ eval:
     mode: sequential
     workers: 2
 
+# Hydra's run dir is a scratch folder (removed at the end), and Hydra writes no .hydra record
+# itself: eval.out changes only when a run completes, and then receives its results together
+# with the run's .hydra record and evaluate.log (binpack.evaluate writes them).
 hydra:
   run:
-    dir: ${eval.out}
-  output_subdir: .hydra
+    dir: ${oc.env:TMPDIR,/tmp}/binpack-evaluate/${now:%Y-%m-%d_%H-%M-%S_%f}
+  output_subdir: null
   job:
     chdir: false

@@ -35,7 +35,9 @@ def corner_placements(height_map: torch.Tensor, sizes: torch.Tensor, z: torch.Te
     padded = torch.full((n, L + 2, W + 2), wall, dtype=torch.int64, device=height_map.device)
     padded[:, 1 : L + 1, 1 : W + 1] = height_map
     lx, ly = sizes[..., 0], sizes[..., 1]
-    max_side = int(sizes[..., :2].max())
+    # at least 1: an exhausted sequence's current item is the zero-size padding (its
+    # placements are all infeasible; the planes built for a 1 x 1 footprint serve it)
+    max_side = max(int(sizes[..., :2].max()) if sizes.numel() else 0, 1)
     # along_y[k - 1][:, i, j] = max(padded[i, j : j + k]); along_x likewise down the rows
     along_y, along_x = [padded], [padded]
     for k in range(2, max_side + 1):
@@ -84,6 +86,8 @@ def rank_candidates(
     ``grid_action`` (N, K) int64 (the grid action index, -1 for padding).
     """
     n, num_orient, L, W = mask.shape
+    # an item with a zero side (the padding past a sequence's end) has no placement
+    mask = mask & (sizes > 0).all(-1).view(n, num_orient, 1, 1)
     H1 = int(z.max()) + 2 if z.numel() else 2
     corner = corner_placements(height_map, sizes, z)
     o = torch.arange(num_orient, device=mask.device).view(1, num_orient, 1, 1)

@@ -25,6 +25,8 @@ Example:
 
 from __future__ import annotations
 
+import numbers
+
 import numpy as np
 
 CUT_ORDERS = ("z", "stack")
@@ -32,6 +34,14 @@ CUT_ORDERS = ("z", "stack")
 
 def check_cut_params(container: tuple[int, int, int], min_side: int, max_side: int) -> None:
     """Raise ``ValueError`` when the container cannot be cut into pieces with sides in range."""
+    for name, value in (("min_side", min_side), ("max_side", max_side)):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Integral):
+            raise ValueError(f"{name} must be an int, got {value!r}")
+    container = tuple(container)
+    if len(container) != 3 or not all(
+        isinstance(v, numbers.Integral) and not isinstance(v, (bool, np.bool_)) and v > 0 for v in container
+    ):
+        raise ValueError(f"container must be three positive ints (L, W, H), got {container!r}")
     if min_side < 1 or max_side < min_side:
         raise ValueError(f"cut sides must satisfy 1 <= min_side <= max_side, got [{min_side}, {max_side}]")
     if max_side + 1 < 2 * min_side:

@@ -45,7 +45,14 @@ class SequenceFileError(ValueError):
 
 def load_sequences(path: str | Path) -> list[list[list[float]]]:
     """Read a sequence file in any supported format; returns a list of sequences of items."""
+    return read_sequence_file(path)[0]
+
+
+def read_sequence_file(path: str | Path) -> tuple[list[list[list[float]]], tuple[int, int, int] | None]:
+    """Read a sequence file; returns its sequences and the container it names (a ``.json``
+    ``container`` entry or an ``.npz`` ``container`` array), or None when it names none."""
     path = Path(path)
+    container = None
     if path.suffix not in SUFFIXES:
         raise SequenceFileError(f"{path}: unknown sequence file suffix {path.suffix!r}; expected one of {SUFFIXES}")
     if not path.is_file():
@@ -58,6 +65,7 @@ def load_sequences(path: str | Path) -> list[list[list[float]]]:
             if isinstance(data, dict):
                 if "sequences" not in data:
                     raise SequenceFileError(f"{path}: JSON object has no 'sequences' entry")
+                container = data.get("container")
                 data = data["sequences"]
         else:
             with np.load(path) as archive:
@@ -65,6 +73,7 @@ def load_sequences(path: str | Path) -> list[list[list[float]]]:
                     raise SequenceFileError(f"{path}: NPZ needs 'items' and 'lengths' arrays, has {sorted(archive)}")
                 items, lengths = archive["items"], archive["lengths"]
                 weights = archive["weights"] if "weights" in archive else None
+                container = archive["container"].tolist() if "container" in archive else None
             data = _unpad(items, lengths, weights, path)
     except SequenceFileError:
         raise
@@ -79,7 +88,20 @@ def load_sequences(path: str | Path) -> list[list[list[float]]]:
         validate_sequences(data, str(path))
     except ValueError as error:
         raise SequenceFileError(str(error)) from None
-    return data
+    return data, _file_container(container, path)
+
+
+def _file_container(container, path: Path) -> tuple[int, int, int] | None:
+    """A file's ``container`` entry as three positive ints (None when absent)."""
+    if container is None:
+        return None
+    if (
+        not isinstance(container, list)
+        or len(container) != 3
+        or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in container)
+    ):
+        raise SequenceFileError(f"{path}: 'container' must be three positive ints [L, W, H], got {container!r}")
+    return tuple(container)
 
 
 def _to_lists(data):
@@ -130,7 +152,8 @@ def save_sequences(
                 payload = {"container": list(container), **payload}
             Path(temporary).write_text(json.dumps(payload, separators=(",", ":")))
         else:
-            arrays = {"items": items.numpy().astype(np.int16), "lengths": lengths.numpy().astype(np.int32)}
+            side_dtype = np.int16 if int(items.max()) <= np.iinfo(np.int16).max else np.int32  # never wrap
+            arrays = {"items": items.numpy().astype(side_dtype), "lengths": lengths.numpy().astype(np.int32)}
             if weights is not None:
                 arrays["weights"] = weights.numpy()
             if container is not None:

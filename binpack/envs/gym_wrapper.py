@@ -1,14 +1,17 @@
 """A single-bin gymnasium view of :class:`~binpack.envs.packing.PackingEnv`.
 
 Registered as ``"binpack/Packing-v0"`` when :mod:`binpack.envs` is imported; every keyword of
-``PackingEnv`` (but ``batch_size`` and ``device``) passes through ``gymnasium.make``. The
+``PackingEnv`` (but ``batch_size`` and ``device``) passes through ``gymnasium.make``. Without
+importing binpack first, name the module in the id: ``gymnasium.make("binpack.envs:binpack/Packing-v0")``
+(gymnasium imports ``binpack.envs``, which registers). That is gymnasium 1.x's mechanism: 1.0
+removed the ``gymnasium.envs`` entry-point plugins of 0.26-0.29, so a ``[project.entry-points]``
+registration would never run (gymnasium >= 1.0 is a dependency). The
 observation is a ``Dict`` of numpy arrays holding ``action_mask`` (int8, 1 = feasible);
 ``info`` carries ``utilization``, ``num_items``, ``placement`` and ``sequence_index``.
 
 Example:
     >>> import gymnasium as gym
-    >>> import binpack.envs  # registers the id
-    >>> env = gym.make("binpack/Packing-v0", items="cut1", orientations=2, support="zhao")
+    >>> env = gym.make("binpack.envs:binpack/Packing-v0", items="cut1", orientations=2, support="zhao")
     >>> observation, info = env.reset(seed=0)
     >>> observation["action_mask"].shape
     (200,)

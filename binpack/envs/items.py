@@ -25,6 +25,8 @@ Example:
 from __future__ import annotations
 
 import itertools
+import math
+import operator
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,8 +38,49 @@ import torch
 from binpack.envs.cutting import check_cut_params, cut_sequence
 
 WEIGHT_MODES = (None, "volume", "random")
+MAX_SIDE = 2**31 - 1  # the largest item side a sequence may hold (the env further needs it to fit)
 _BLOCK = 1024
 _CACHE_BLOCKS = 8
+# the ``item_options`` of each generated source
+ITEM_OPTIONS = {"rs": ("sides", "size_types", "sequence_length"), "cut1": ("min_side", "max_side"),
+                "cut2": ("min_side", "max_side")}
+
+
+def is_int(value) -> bool:
+    """An integer (Python, numpy or 0-d integer tensor), not a bool and not a float, even an
+    integer-valued one."""
+    if isinstance(value, (bool, np.bool_)) or (isinstance(value, torch.Tensor) and value.dtype == torch.bool):
+        return False
+    try:
+        operator.index(value)
+    except TypeError:
+        return False
+    return True
+
+
+def require_int(name: str, value, minimum: int | None = None) -> int:
+    """``value`` as an int; ``ValueError`` naming ``name`` when it is no int or below ``minimum``."""
+    if not is_int(value):
+        kind = "a bool" if isinstance(value, (bool, np.bool_)) else f"a {type(value).__name__}"
+        raise ValueError(f"{name} must be an int, got {value!r} ({kind})")
+    value = operator.index(value)
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
+    return value
+
+
+def require_finite(name: str, value) -> float:
+    """``value`` as a float; ``ValueError`` naming ``name`` when it is no real number (bools and
+    strings are not) or is NaN or infinite."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise ValueError(f"{name} must be a finite number, got {value!r}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
+    if not math.isfinite(number):
+        raise ValueError(f"{name} must be a finite number, got {number}")
+    return number
 
 
 @dataclass
@@ -61,7 +104,7 @@ class ItemSource:
         if weights not in WEIGHT_MODES:
             raise ValueError(f"unknown weights mode {weights!r}; expected one of {WEIGHT_MODES}")
         self.weight_mode = weights
-        self.seed = int(seed)
+        self.seed = require_int("seed", seed, minimum=0)
         self._cache: OrderedDict[int, tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]] = OrderedDict()
 
     def reseed(self, seed: int) -> None:
@@ -145,15 +188,19 @@ class RandomItems(ItemSource):
         weights: str | None = None,
     ) -> None:
         super().__init__(seed, weights)
+        sequence_length = require_int("sequence_length", sequence_length, minimum=1)
         if size_types is None:
-            size_types = list(itertools.product(sides, repeat=3))
-        types = torch.as_tensor(size_types, dtype=torch.int64)
+            sides = _int_array("sides", sides)
+            if sides.ndim != 1 or len(sides) == 0:
+                raise ValueError(f"sides must be a non-empty list of ints, got {sides.tolist()!r}")
+            size_types = list(itertools.product(sides.tolist(), repeat=3))
+        types = _int_array("size_types", size_types)
         if types.ndim != 2 or types.shape[1] != 3 or len(types) == 0:
             raise ValueError(f"size_types must be a non-empty list of (l, w, h), got shape {tuple(types.shape)}")
-        if (types <= 0).any():
-            raise ValueError(f"item sizes must be positive, got {types[(types <= 0).any(1)][0].tolist()}")
-        if sequence_length < 1:
-            raise ValueError(f"sequence_length must be >= 1, got {sequence_length}")
+        if (types <= 0).any() or (types > MAX_SIDE).any():
+            bad = types[((types <= 0) | (types > MAX_SIDE)).any(1)][0].tolist()
+            raise ValueError(f"item sides must be positive ints <= {MAX_SIDE}, got {bad}")
+        types = torch.as_tensor(types, dtype=torch.int64)
         self.size_types = types
         self.max_length = int(sequence_length)
         self.side_range = (int(types.min()), int(types.max()))
@@ -178,7 +225,11 @@ class CutItems(ItemSource):
         weights: str | None = None,
     ) -> None:
         super().__init__(seed, weights)
+        container = tuple(container)
+        if len(container) != 3 or not all(is_int(v) and v > 0 for v in container):
+            raise ValueError(f"container must be three positive ints (L, W, H), got {container!r}")
         self.container = tuple(int(v) for v in container)
+        min_side, max_side = require_int("min_side", min_side), require_int("max_side", max_side)
         check_cut_params(self.container, min_side, max_side)
         self.order = order
         self.min_side, self.max_side = int(min_side), int(max_side)
@@ -191,8 +242,25 @@ class CutItems(ItemSource):
         return pieces[:, 3:], None
 
 
+def _int_array(name: str, value) -> np.ndarray:
+    """``value`` (a list of ints, nested or not) as an int64 array; ``ValueError`` naming ``name``
+    when it holds anything but ints (floats, even integer-valued ones, bools, strings)."""
+    try:
+        array = np.asarray(value)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name} must be a (nested) list of ints ({error})") from None
+    if array.dtype.kind not in "iu":  # object: ints beyond int64
+        raise ValueError(f"{name} must hold ints only (at most {MAX_SIDE}), got {value!r}")
+    if array.size and int(array.max()) > MAX_SIDE:
+        raise ValueError(f"{name}: item sides must be at most {MAX_SIDE}, got {int(array.max())}")
+    return array.astype(np.int64)
+
+
 class SequenceSet(ItemSource):
-    """A finite list of sequences (explicit or loaded from a file); index i -> sequence i % len."""
+    """A finite list of sequences (explicit or loaded from a file); index i -> sequence i % len.
+
+    ``container``: the container the sequences were written for (a file's own), or None.
+    """
 
     def __init__(
         self,
@@ -200,8 +268,11 @@ class SequenceSet(ItemSource):
         name: str = "sequences",
         seed: int = 0,
         weights: str | None = None,
+        container: Sequence[int] | None = None,
     ) -> None:
         super().__init__(seed, weights)
+        self.name = name
+        self.container = None if container is None else tuple(int(v) for v in container)
         items, lengths, file_weights = validate_sequences(sequences, name)
         self.items, self.lengths = items, lengths
         self.file_weights = file_weights
@@ -242,8 +313,11 @@ def validate_sequences(sequences, name: str = "sequences"):
     rows = []
     for s, sequence in enumerate(sequences):
         try:
-            array = np.asarray(sequence, dtype=np.float64)
-        except (TypeError, ValueError) as error:
+            raw = np.asarray(sequence)
+            if raw.dtype.kind not in "biuf":  # strings ("2" would convert), objects
+                raise TypeError(f"items of type {raw.dtype}")
+            array = raw.astype(np.float64)
+        except (TypeError, ValueError, OverflowError) as error:
             raise ValueError(f"{name}: sequence {s} is not a list of numeric items ({error})") from None
         if array.ndim != 2 or array.shape[0] == 0 or array.shape[1] not in (3, 4):
             raise ValueError(
@@ -255,15 +329,23 @@ def validate_sequences(sequences, name: str = "sequences"):
         elif array.shape[1] != width:
             raise ValueError(f"{name}: sequence {s} has {array.shape[1]} columns, earlier ones have {width}")
         sizes = array[:, :3]
-        bad = np.nonzero((sizes <= 0).any(1) | (sizes != np.round(sizes)).any(1))[0]
+        with np.errstate(invalid="ignore"):
+            bad = np.nonzero(~np.isfinite(sizes).all(1) | ~(sizes > 0).all(1) | (sizes > MAX_SIDE).any(1)
+                             | (sizes != np.round(sizes)).any(1))[0]
         if len(bad):
             raise ValueError(
                 f"{name}: sequence {s} item {int(bad[0])} has size {sizes[bad[0]].tolist()}; "
-                "sides must be positive integers"
+                f"sides must be positive integers <= {MAX_SIDE}"
             )
-        if width == 4 and (array[:, 3] <= 0).any():
-            item = int(np.nonzero(array[:, 3] <= 0)[0][0])
-            raise ValueError(f"{name}: sequence {s} item {item} has a non-positive weight {array[item, 3]}")
+        if width == 4:
+            weight = array[:, 3]
+            bad = np.nonzero(~np.isfinite(weight) | ~(weight > 0) | (weight > np.finfo(np.float32).max))[0]
+            if len(bad):
+                item = int(bad[0])
+                raise ValueError(
+                    f"{name}: sequence {s} item {item} has weight {weight[item]}; weights must be positive "
+                    "finite numbers (within float32)"
+                )
         rows.append(array)
     max_length = max(len(r) for r in rows)
     items = torch.zeros(len(rows), max_length, 3, dtype=torch.int64)
@@ -294,19 +376,25 @@ def make_item_source(
     if isinstance(items, ItemSource):
         return items
     if isinstance(items, str) and items in DATASETS:
+        unknown = sorted(set(options) - set(ITEM_OPTIONS[items]))
+        if unknown:
+            raise ValueError(
+                f"unknown item_options {unknown} for {items!r}; expected some of {list(ITEM_OPTIONS[items])}"
+            )
         if items == "rs":
             return RandomItems(seed=seed, weights=weights, **options)
         order = "z" if items == "cut1" else "stack"
         return CutItems(container, order, seed=seed, weights=weights, **options)
     if isinstance(items, (str, Path)):
-        from binpack.envs.datasets import load_sequences
+        from binpack.envs.datasets import read_sequence_file
 
         if options:
-            raise ValueError(f"options {sorted(options)} do not apply to a sequence file")
+            raise ValueError(f"item_options {sorted(options)} do not apply to a sequence file")
         path = Path(items)
         if not path.suffix:
             raise ValueError(f"unknown item source {str(items)!r}; expected one of {DATASETS} or a file path")
-        return SequenceSet(load_sequences(path), name=str(path), seed=seed, weights=weights)
+        sequences, file_container = read_sequence_file(path)
+        return SequenceSet(sequences, name=str(path), seed=seed, weights=weights, container=file_container)
     if options:
-        raise ValueError(f"options {sorted(options)} do not apply to explicit sequences")
+        raise ValueError(f"item_options {sorted(options)} do not apply to explicit sequences")
     return SequenceSet(items, seed=seed, weights=weights)

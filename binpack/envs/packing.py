@@ -103,22 +103,37 @@ class PackingEnv(EnvBase):
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
-        batch = torch.Size([batch_size] if isinstance(batch_size, int) else batch_size)
-        if len(batch) != 1 or batch[0] < 1:
+        from binpack.envs.items import SequenceSet, is_int, require_finite, require_int
+
+        shape = [batch_size] if is_int(batch_size) else batch_size
+        try:
+            shape = list(shape)
+        except TypeError:
+            shape = None
+        if not shape or len(shape) != 1 or not is_int(shape[0]) or shape[0] < 1:
             raise ValueError(f"batch_size must be a positive int (one batch dimension), got {batch_size!r}")
-        container = tuple(container)
+        batch = torch.Size([int(shape[0])])
+        try:
+            container = tuple(container)
+        except TypeError:
+            container = (container,)
         if len(container) != 3 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in container):
             raise ValueError(f"container must be three positive ints (L, W, H), got {container!r}")
-        if orientations not in ORIENTATIONS:
-            raise ValueError(f"orientations must be one of {sorted(ORIENTATIONS)}, got {orientations!r}")
+        if not is_int(orientations) or orientations not in ORIENTATIONS:
+            raise ValueError(f"orientations must be one of the ints {sorted(ORIENTATIONS)}, got {orientations!r}")
+        orientations = int(orientations)
         if support not in SUPPORT_RULES:
             raise ValueError(f"unknown support rule {support!r}; expected one of {SUPPORT_RULES}")
         if action_mode not in ACTION_MODES:
             raise ValueError(f"unknown action_mode {action_mode!r}; expected one of {ACTION_MODES}")
-        if not isinstance(num_candidates, int) or num_candidates < 1:
-            raise ValueError(f"num_candidates must be a positive int, got {num_candidates!r}")
-        if not isinstance(lookahead, int) or lookahead < 1:
-            raise ValueError(f"lookahead must be a positive int, got {lookahead!r}")
+        num_candidates = require_int("num_candidates", num_candidates, minimum=1)
+        lookahead = require_int("lookahead", lookahead, minimum=1)
+        if not isinstance(load_order, bool):
+            raise ValueError(f"load_order must be a bool, got {load_order!r}")
+        reward_scale = require_finite("reward_scale", reward_scale)
+        seed = require_int("seed", seed, minimum=0)
+        if item_options is not None and not hasattr(item_options, "keys"):
+            raise ValueError(f"item_options must be a mapping, got {item_options!r}")
         super().__init__(batch_size=batch, device=device)
         self.container = container
         self.num_orientations = orientations
@@ -127,11 +142,17 @@ class PackingEnv(EnvBase):
         self.action_mode = action_mode
         self.num_candidates = num_candidates
         self.lookahead = lookahead
-        self.reward_scale = float(reward_scale)
+        self.reward_scale = reward_scale
         self.source: ItemSource = make_item_source(
-            items, container=container, seed=seed, weights=weights, **(item_options or {})
+            items, container=container, seed=seed, weights=weights, **dict(item_options or {})
         )
         self._check_items_fit()
+        file_container = self.source.container if isinstance(self.source, SequenceSet) else None
+        if file_container is not None and tuple(file_container) != container:
+            raise ValueError(
+                f"{self.source.name}: its sequences were written for the container {list(file_container)}, "
+                f"but the env's container is {list(container)}"
+            )
         if load_order and not self.source.weighted:
             raise ValueError("load_order needs item weights: pass weights='volume'/'random' or a file with weights")
         self.load_order = load_order
@@ -190,7 +211,12 @@ class PackingEnv(EnvBase):
         if self.source.weighted:
             observation["item_weight"] = Unbounded((n, la), dtype=torch.float32, device=self.device)
         self.observation_spec = Composite(observation, shape=(n,), device=self.device)
-        self.action_spec = Categorical(self.num_actions, shape=(n,), dtype=torch.int64, device=self.device)
+        # the mask follows every reset and step (see _observation), so TorchRL's rand_action,
+        # RandomPolicy, Collector(policy=None), batched envs and the ActionMask transform act feasibly
+        self.action_spec = Categorical(
+            self.num_actions, shape=(n,), dtype=torch.int64, device=self.device,
+            mask=torch.ones(n, self.num_actions, dtype=torch.bool, device=self.device),
+        )
         self.reward_spec = Unbounded((n, 1), dtype=torch.float32, device=self.device)
         done = Categorical(2, (n, 1), dtype=torch.bool, device=self.device)
         self.done_spec = Composite(
@@ -242,18 +268,6 @@ class PackingEnv(EnvBase):
         """The whole item sequence env slot ``index`` is playing (hidden from the agent)."""
         length = int(self._state["length"][index])
         return self._state["items"][index, :length].tolist()
-
-    def rand_action(self, tensordict: TensorDictBase | None = None) -> TensorDictBase:
-        """A uniformly random feasible action per env, from ``tensordict["action_mask"]``."""
-        if tensordict is None:
-            tensordict = TensorDict(batch_size=self.batch_size, device=self.device)
-        mask = tensordict.get("action_mask", None)
-        if mask is None:
-            mask = self._state["mask"]
-        scores = torch.rand(mask.shape, device=mask.device).masked_fill_(~mask, -1.0)
-        action = scores.argmax(-1)
-        tensordict.set(self.action_key, action)
-        return tensordict
 
     # ------------------------------------------------------------------ core
     def _set_seed(self, seed: int | None) -> None:
@@ -355,7 +369,12 @@ class PackingEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         state = self._state
         (n,) = self.batch_size
-        action = tensordict.get(self.action_key).view(n).long()
+        action = tensordict.get(self.action_key)
+        if action.dtype == torch.bool or action.is_floating_point() or action.is_complex():
+            raise ValueError(f"actions must be integer indices, got a {action.dtype} tensor")
+        if action.numel() != n:
+            raise ValueError(f"expected one action per env ({n}), got a tensor of shape {tuple(action.shape)}")
+        action = action.reshape(n).long()
         if ((action < 0) | (action >= self.num_actions)).any():
             raise ValueError(f"actions must lie in [0, {self.num_actions}), got {action.tolist()}")
         active = ~state["done"]
@@ -426,12 +445,14 @@ class PackingEnv(EnvBase):
         torch.div(height_map, H, out=planes[:, 0])
         scale = torch.tensor(self.container, dtype=torch.float32, device=self.device)
         planes[:, 1:] = (items / scale).view(n, 3 * la, 1, 1)
+        action_mask = state["mask"].clone()
+        self.action_spec.update_mask(action_mask)
         observation = {
             "height_map": height_map.clone(),
             "item": items[:, 0].clone(),
             "items": items,
             "state": planes,
-            "action_mask": state["mask"].clone(),
+            "action_mask": action_mask,
             "placement": state["last_placement"].clone(),
             "utilization": state["placed_volume"].float() / self._volume,
             "num_items": state["num_items"].clone(),

@@ -10,6 +10,8 @@ Example:
     torch.Size([4])
 """
 
+import inspect
+
 from binpack.heuristics.base import Heuristic, Placements, item_types_of
 from binpack.heuristics.ems import LSAH, MACS, BoundaryRule, OnlineBPH, Spaces, empty_maximal_spaces
 from binpack.heuristics.grid import BestFit, DeepestBottomLeft, FirstFit, HeightMapMinimization, RandomFeasible
@@ -34,7 +36,31 @@ def make_heuristic(name: str, env, **kwargs) -> Heuristic:
     """The heuristic called ``name`` (see ``HEURISTICS``), built for ``env``."""
     if name not in HEURISTICS:
         raise ValueError(f"unknown heuristic {name!r}; expected one of {sorted(HEURISTICS)}")
+    accepted = heuristic_options(name)
+    unknown = sorted(set(kwargs) - set(accepted))
+    if unknown:
+        raise ValueError(f"unknown options {unknown} for heuristic {name!r}; it takes {sorted(accepted) or 'none'}")
+    if "seed" in kwargs and (isinstance(kwargs["seed"], bool) or not isinstance(kwargs["seed"], int)):
+        raise ValueError(f"heuristic option seed must be an int, got {kwargs['seed']!r}")
     return HEURISTICS[name].from_env(env, **kwargs)
+
+
+# arguments of Heuristic.__init__ that from_env fills from the env
+_FROM_ENV = {"container", "orientations", "action_mode", "item_types", "side_range", "num_candidates"}
+
+
+def heuristic_options(name: str) -> tuple[str, ...]:
+    """The keyword options heuristic ``name`` takes (besides what it reads from the env)."""
+    names: list[str] = []
+    for cls in HEURISTICS[name].__mro__:
+        init = cls.__dict__.get("__init__")
+        if init is None:
+            continue
+        parameters = list(inspect.signature(init).parameters.values())[1:]
+        names += [p.name for p in parameters if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+        if cls is Heuristic or not any(p.kind == p.VAR_KEYWORD for p in parameters):
+            break
+    return tuple(n for n in dict.fromkeys(names) if n not in _FROM_ENV)
 
 
 __all__ = [
@@ -52,6 +78,7 @@ __all__ = [
     "RandomFeasible",
     "Spaces",
     "empty_maximal_spaces",
+    "heuristic_options",
     "item_types_of",
     "make_heuristic",
 ]
