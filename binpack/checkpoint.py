@@ -1,10 +1,12 @@
 """Checkpoints: weights + config + optimiser state, written atomically, loadable as a policy.
 
-A checkpoint is a ``torch.save`` dict with ``format`` (``"binpack-checkpoint/1"``), ``env``
-(the env keywords it was trained for), ``agent`` (the agent config), ``config`` (the whole
-resolved training config), ``actor`` and ``critic`` state dicts, and for resuming ``loss``
-(target critics, temperature), ``optimizers`` and ``progress`` (frames, updates, best
-validation). :func:`export` drops the resume-only parts for shipping.
+A checkpoint is a ``torch.save`` dict of plain data (loaded with ``weights_only=True``) with
+``format`` (``"binpack-checkpoint/2"``), ``env`` (the env keywords it was trained for),
+``agent`` (the agent config, its critic kind included), ``config`` (the whole resolved training
+config), ``actor`` (the logits module's) and ``critic`` state dicts, and for resuming ``loss``
+(target critics, temperature), ``optimizers``, ``progress`` (frames, updates, best
+validation, wall time) and ``rng`` (torch's RNG state). :func:`export` drops the resume-only
+parts for shipping.
 
 Example:
     >>> import tempfile, pathlib
@@ -28,23 +30,28 @@ from pathlib import Path
 
 import torch
 
-FORMAT = "binpack-checkpoint/1"
+from binpack.modules.policy import logits_module_of
+
+FORMAT = "binpack-checkpoint/2"  # 2: actor weights are the logits module's; plain data only
 # env keywords a policy's networks depend on: a mismatch cannot be evaluated
 SHAPE_KEYS = ("container", "orientations", "action_mode", "num_candidates", "lookahead")
+# what every checkpoint holds (each a mapping)
+REQUIRED_ENTRIES = ("env", "agent", "actor", "critic")
 
 
 class CheckpointError(ValueError):
     """A checkpoint file is missing, malformed, or built for another env."""
 
 
-def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None, optimizers=None, progress=None) -> None:
+def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None, optimizers=None, progress=None,
+                    rng=None) -> None:
     """Write a checkpoint through a temporary file (never a half-written one)."""
     payload = {
         "format": FORMAT,
         "env": dict(env_config),
         "agent": dict(agent),
         "config": config,
-        "actor": actor.state_dict(),
+        "actor": _weights(actor).state_dict(),
         "critic": critic.state_dict(),
     }
     if loss is not None:
@@ -53,6 +60,8 @@ def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None
         payload["optimizers"] = {name: opt.state_dict() for name, opt in optimizers.items()}
     if progress is not None:
         payload["progress"] = dict(progress)
+    if rng is not None:
+        payload["rng"] = rng
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
@@ -78,12 +87,23 @@ def load_checkpoint(path) -> dict:
         raise CheckpointError(f"{path}: not a readable checkpoint ({type(error).__name__}: {error})") from None
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path}: not a {FORMAT} checkpoint")
+    for key in REQUIRED_ENTRIES:
+        if key not in payload:
+            raise CheckpointError(f"{path}: the checkpoint has no {key!r} entry")
+        if not isinstance(payload[key], dict):
+            kind = type(payload[key]).__name__
+            raise CheckpointError(f"{path}: the checkpoint's {key!r} entry is a {kind}, not a mapping")
+    for key in ("actor", "critic"):
+        if not payload[key]:
+            raise CheckpointError(f"{path}: the checkpoint's {key!r} state dict is empty (no weights)")
     return payload
 
 
 def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
     """Raise :class:`CheckpointError` when ``env`` differs in a way the networks depend on."""
-    trained = payload["env"]
+    trained = payload.get("env")
+    if not isinstance(trained, dict):
+        raise CheckpointError(f"{path}: the checkpoint has no 'env' settings")
     current = {
         "container": list(env.container),
         "orientations": env.num_orientations,
@@ -92,9 +112,16 @@ def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
         "lookahead": env.lookahead,
     }
     for key in SHAPE_KEYS:
-        want = list(trained[key]) if key == "container" else trained.get(key)
         if key == "num_candidates" and current["action_mode"] != "candidates":
             continue
+        if key not in trained:
+            raise CheckpointError(f"{path}: the checkpoint's env settings lack {key!r}")
+        want = trained[key]
+        if key == "container":
+            try:
+                want = list(want)
+            except TypeError:
+                raise CheckpointError(f"{path}: the checkpoint's env container {want!r} is not a list") from None
         if want != current[key]:
             raise CheckpointError(f"{path}: built for {key}={want}, but the env has {key}={current[key]}")
 
@@ -114,12 +141,31 @@ def policy_from_checkpoint(path, env, **overrides):
         if unknown:
             raise CheckpointError(f"unknown policy options {sorted(unknown)}")
         agent["diffusion"] = {**agent.get("diffusion", {}), **overrides}
-    actor, critic = build_agent(agent, agent_dims(env))
-    actor.load_state_dict(payload["actor"])
-    critic.load_state_dict(payload["critic"])
+    try:
+        actor, critic = build_agent(agent, agent_dims(env))
+    except (KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{path}: cannot build its agent {agent.get('name')!r} ({_one_line(error)})") from None
+    for name, module in (("actor", _weights(actor)), ("critic", critic)):
+        try:
+            module.load_state_dict(payload[name])
+        except (RuntimeError, KeyError, TypeError, ValueError) as error:
+            problem = _one_line(error)
+            raise CheckpointError(f"{path}: its {name} weights do not fit its agent config ({problem})") from None
     actor.eval()
     critic.eval()
     return actor
+
+
+def _weights(actor):
+    """The module whose state dict a checkpoint stores as ``actor``: the logits module of a
+    binpack actor (so the file does not depend on the ``ProbabilisticActor`` wrapping)."""
+    return actor if isinstance(actor, _StateDict) else logits_module_of(actor)
+
+
+def _one_line(error: BaseException, limit: int = 300) -> str:
+    """An exception's message on one line, shortened to ``limit`` characters."""
+    text = " ".join(str(error).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def export(source, target, half: bool = True) -> None:

@@ -23,14 +23,18 @@ from pathlib import Path
 from typing import Any
 
 import torch
+from tensordict import TensorDictBase
 
 from binpack.envs import PackingEnv
 from binpack.evaluate import env_kwargs
-from binpack.modules import CategoricalActor, DiffusionActor, MaskPredictor, TwinQCritic
+from binpack.modules import CategoricalLogits, DiffusionLogits, MaskPredictor, TwinQCritic, ValueNetwork, make_actor
+from binpack.modules.policy import num_actions
 from binpack.objectives import PackingSACLoss
 
 AGENTS = ("diffusion", "categorical")
-STORED_KEYS = ("state", "action_mask", "candidates", "height_map", "item")
+CRITICS = ("twin_q", "value")
+LOSSES = ("sac", "ppo")
+STORED_KEYS = ("height_map", "items", "action_mask", "candidates")
 
 
 def _plain(cfg: Any) -> Any:
@@ -46,6 +50,7 @@ def make_env(cfg, batch_size: int, seed: int | None = None, items=None) -> Packi
         batch_size=batch_size,
         items=items if items is not None else env_cfg["items"],
         seed=env_cfg.get("seed", 0) if seed is None else seed,
+        device=cfg.get("device", "cpu"),
         **env_kwargs(env_cfg),
     )
 
@@ -53,129 +58,177 @@ def make_env(cfg, batch_size: int, seed: int | None = None, items=None) -> Packi
 def agent_dims(env: PackingEnv) -> dict:
     """What the networks need to know of an env."""
     return {
-        "in_channels": 1 + 3 * env.lookahead,
         "container": env.container,
         "orientations": env.num_orientations,
         "action_mode": env.action_mode,
         "num_candidates": env.num_candidates,
+        "lookahead": env.lookahead,
         "side_range": tuple(env.source.side_range),
     }
 
 
-def build_agent(agent_cfg: dict, dims: dict) -> tuple[torch.nn.Module, torch.nn.Module]:
-    """Actor and twin critic from an ``agent`` config and :func:`agent_dims`."""
+def build_agent(agent_cfg: dict, dims: dict):
+    """The actor (a ``ProbabilisticActor`` over binpack's logits module) and its critic (the
+    twin Q critic of SAC, or with ``critic: value`` the state-value network of PPO) from an
+    ``agent`` config and :func:`agent_dims`. Keys absent from the config take the
+    constructors' defaults."""
     agent_cfg = dict(_plain(agent_cfg))
     name = agent_cfg.get("name")
     if name not in AGENTS:
         raise ValueError(f"unknown agent {name!r}; expected one of {AGENTS}")
-    channels = tuple(agent_cfg.get("channels", (32, 64, 64)))
-    embedding = agent_cfg.get("embedding", 256)
-    num_actions = (
-        dims["orientations"] * dims["container"][0] * dims["container"][1]
-        if dims["action_mode"] == "grid"
-        else dims["num_candidates"]
-    )
-    predictor = MaskPredictor(embedding, num_actions) if agent_cfg.get("mask_predictor", True) else None
-    common = dict(
-        in_channels=dims["in_channels"],
-        container=dims["container"],
-        orientations=dims["orientations"],
-        action_mode=dims["action_mode"],
-        num_candidates=dims["num_candidates"],
-        channels=channels,
-        embedding=embedding,
-        hidden=agent_cfg.get("hidden", 128),
-        planes=tuple(agent_cfg.get("planes", ("mask",))),
-        side_range=dims.get("side_range"),
-        mask_mode=str(agent_cfg.get("mask_mode", "true")),
-        mask_predictor=predictor,
-    )
+    network = {key: agent_cfg[key] for key in ("channels", "embedding") if key in agent_cfg}
+    shape = {key: dims[key] for key in ("container", "orientations", "action_mode", "num_candidates", "lookahead")}
+    planes = {"planes": tuple(agent_cfg["planes"]) if "planes" in agent_cfg else (), "side_range": dims.get("side_range")}
+    actor_options = {key: agent_cfg[key] for key in ("hidden", "mask_mode", "prior_scale") if key in agent_cfg}
+    if agent_cfg.get("mask_predictor", False):
+        actions = num_actions(dims["container"], dims["orientations"], dims["action_mode"], dims["num_candidates"])
+        actor_options["mask_predictor"] = MaskPredictor(network.get("embedding", 256), actions)
     if name == "diffusion":
-        actor = DiffusionActor(**common, **dict(agent_cfg.get("diffusion", {})))
+        logits = DiffusionLogits(**shape, **planes, **network, **actor_options, **dict(agent_cfg.get("diffusion", {})))
     else:
-        actor = CategoricalActor(**common)
-    critic = TwinQCritic(
-        dims["in_channels"],
-        dims["container"],
-        dims["orientations"],
-        dims["action_mode"],
-        planes=tuple(agent_cfg.get("planes", ("mask",))),
-        side_range=dims.get("side_range"),
-        channels=channels,
-        embedding=embedding,
-        hidden=agent_cfg.get("critic_hidden", 128),
-    )
-    if name == "diffusion":
-        actor.attach_critic(critic)
-    return actor, critic
+        logits = CategoricalLogits(**shape, **planes, **network, **actor_options)
+    critic_network = dict(network, **({"hidden": agent_cfg["critic_hidden"]} if "critic_hidden" in agent_cfg else {}))
+    kind = agent_cfg.get("critic", "twin_q")
+    if kind not in CRITICS:
+        raise ValueError(f"unknown critic {kind!r}; expected one of {CRITICS}")
+    if kind == "twin_q":
+        critic = TwinQCritic(**shape, **planes, **critic_network)
+        if name == "diffusion":
+            logits.attach_critic(critic)
+    else:
+        critic = ValueNetwork(**shape, **planes, **critic_network)
+    return make_actor(logits), critic
+
+
+def agent_config(cfg) -> dict:
+    """The ``agent`` config with the critic the loss needs (what a checkpoint records)."""
+    agent = dict(_plain(cfg.agent))
+    agent["critic"] = "value" if cfg.loss.name == "ppo" else "twin_q"
+    if cfg.loss.name == "ppo" and agent["name"] == "diffusion":
+        # PPO needs the exact log-probability of each stored action: keep the chain's noise
+        agent["diffusion"] = {**agent.get("diffusion", {}), "record_noise": True}
+    return agent
 
 
 def make_agent(cfg, env: PackingEnv):
-    return build_agent(cfg.agent, agent_dims(env))
+    return build_agent(agent_config(cfg), agent_dims(env))
 
 
-def make_loss(cfg, actor, critic) -> PackingSACLoss:
+def make_loss(cfg, actor, critic):
+    """The loss of ``cfg.loss.name`` and its target updater (None without targets):
+    ``sac`` -> :class:`~binpack.objectives.PackingSACLoss` with TorchRL's ``SoftUpdate``;
+    ``ppo`` -> TorchRL's ``ClipPPOLoss`` (its ``GAE`` advantage is made by :func:`make_advantage`)."""
+    from torchrl.objectives import ClipPPOLoss, SoftUpdate
+
     loss_cfg = dict(_plain(cfg.loss))
-    loss_cfg.pop("tau", None)
-    return PackingSACLoss(actor, critic, **loss_cfg)
+    name = loss_cfg.pop("name")
+    if name == "sac":
+        tau = loss_cfg.pop("tau")
+        loss_cfg.pop("n_steps")
+        loss = PackingSACLoss(actor, critic, **loss_cfg)
+        return loss, SoftUpdate(loss, tau=tau)
+    if name == "ppo":
+        loss = ClipPPOLoss(
+            actor, critic, clip_epsilon=loss_cfg["clip_epsilon"], entropy_coeff=loss_cfg["entropy_coeff"],
+            critic_coeff=loss_cfg["critic_coeff"], loss_critic_type=loss_cfg["loss_critic_type"],
+            normalize_advantage=loss_cfg["normalize_advantage"],
+        )
+        return loss, None
+    raise ValueError(f"unknown loss {name!r}; expected one of {LOSSES}")
 
 
-def make_optimizers(cfg, loss: PackingSACLoss) -> dict[str, torch.optim.Optimizer]:
-    """Adam for the actor (mask predictor included), the critics and the temperature."""
+def make_advantage(cfg, critic):
+    """TorchRL's ``GAE`` over the value network (``loss=ppo``)."""
+    from torchrl.objectives.value import GAE
+
+    return GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic, average_gae=False)
+
+
+def make_optimizers(cfg, loss) -> dict[str, torch.optim.Optimizer]:
+    """Adam for the actor (mask predictor included), the critic(s) and (SAC) the temperature."""
     optim = cfg.optim
+    if isinstance(loss, PackingSACLoss):
+        return {
+            "actor": torch.optim.Adam(loss.actor.parameters(), lr=optim.actor_lr),
+            "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=optim.critic_lr),
+            "alpha": torch.optim.Adam([loss.log_alpha], lr=optim.alpha_lr),
+        }
     return {
-        "actor": torch.optim.Adam(loss.actor.parameters(), lr=optim.actor_lr),
-        "critic": torch.optim.Adam(loss.qvalue_network_params.values(True, True), lr=optim.critic_lr),
-        "alpha": torch.optim.Adam([loss.log_alpha], lr=optim.alpha_lr),
+        "actor": torch.optim.Adam(loss.actor_network_params.values(True, True), lr=optim.actor_lr),
+        "critic": torch.optim.Adam(loss.critic_network_params.values(True, True), lr=optim.critic_lr),
     }
 
 
-def make_collector(cfg, policy, env_seed: int):
-    """A TorchRL ``Collector`` (``collector.workers`` = 1) or ``MultiSyncCollector``."""
+def make_collector(cfg, policy, env_seed: int, total_frames: int):
+    """TorchRL collection of ``frames_per_batch = workers * envs * steps`` frames per batch:
+    a ``Collector`` over one batched env (``collector.workers`` = 1), a ``MultiSyncCollector``
+    of worker processes, or (``collector.backend=ray``) TorchRL's ``RayCollector``."""
     from torchrl.collectors import Collector, MultiSyncCollector
     from torchrl.envs import EnvCreator
 
     collector_cfg = cfg.collector
-    envs = collector_cfg.envs_per_worker
+    envs, workers = collector_cfg.envs, collector_cfg.workers
 
     def env_factory(offset: int):
         return EnvCreator(lambda: make_env(cfg, envs, seed=env_seed + offset))
 
     common = dict(
-        frames_per_batch=collector_cfg.frames_per_batch,
-        total_frames=collector_cfg.total_frames,
+        frames_per_batch=frames_per_batch(cfg),
+        total_frames=total_frames,
         max_frames_per_traj=-1,
         auto_register_policy_transforms=False,
     )
-    if collector_cfg.workers == 1:
+    if collector_cfg.backend == "ray":
+        from binpack.distributed import make_ray_collector
+
+        return make_ray_collector(cfg, policy, [env_factory(1000 * i) for i in range(workers)], **common)
+    if collector_cfg.backend != "local":
+        raise ValueError(f"unknown collector.backend {collector_cfg.backend!r}; expected 'local' or 'ray'")
+    if workers == 1:
         return Collector(make_env(cfg, envs, seed=env_seed), policy, **common)
     return MultiSyncCollector(
-        [env_factory(1000 * i) for i in range(collector_cfg.workers)], policy, **common, cat_results="stack"
+        [env_factory(1000 * i) for i in range(workers)], policy, **common, cat_results="stack"
     )
 
 
-def make_replay_buffer(cfg):
-    """Uniform replay over a ``LazyTensorStorage`` (prioritized replay needs torchrl's C++
-    extension, which does not load with torch 2.13)."""
+def frames_per_batch(cfg) -> int:
+    return cfg.collector.workers * cfg.collector.envs * cfg.collector.steps
+
+
+def make_replay_buffer(cfg, size: int | None = None):
+    """Uniform replay over a ``LazyTensorStorage`` of compact transitions
+    (:func:`stored_transitions`), sampling ``optim.batch_size``. (Prioritized replay needs
+    torchrl's C++ extension, which does not load with torch 2.13.)"""
     from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 
     return TensorDictReplayBuffer(
-        storage=LazyTensorStorage(cfg.replay.size),
+        storage=LazyTensorStorage(size or cfg.replay.size, device=cfg.device),
         sampler=RandomSampler(),
         batch_size=cfg.optim.batch_size,
     )
 
 
-def stored_transitions(batch):
-    """The keys a transition needs in the buffer (observations, action, reward, flags)."""
+def stored_transitions(batch: TensorDictBase, container) -> TensorDictBase:
+    """The keys a transition needs, flat, in compact dtypes: the networks read ``height_map``,
+    ``items`` and ``candidates`` (small ints, stored as uint8 when the container allows) and
+    ``action_mask``, never the float ``state`` planes they rebuild from them."""
     batch = batch.reshape(-1)
-    keep = [k for k in STORED_KEYS if k in batch.keys()] + ["action"]
-    following = [("next", k) for k in STORED_KEYS if k in batch["next"].keys()]
-    return batch.select(*keep, *following, ("next", "reward"), ("next", "terminated"), ("next", "done"))
+    dtype = torch.uint8 if max(container) <= 255 else torch.int16
+    observation = [k for k in STORED_KEYS if k in batch.keys()]
+    keys = observation + ["action"] + [k for k in ("steps_to_next_obs", "chain_noise") if k in batch.keys()]
+    keys += [("next", k) for k in observation] + [("next", k) for k in ("reward", "terminated", "done")]
+    out = batch.select(*keys)
+    for key in observation:
+        if key != "action_mask":
+            out.set(key, out[key].to(dtype))
+            out.set(("next", key), out["next", key].to(dtype))
+    return out
 
 
 def make_logger(cfg, run_dir: Path):
-    """TorchRL loggers: CSV always, wandb (offline by default) when ``logger.wandb``."""
+    """TorchRL loggers: CSV always (``run_dir/logs``), wandb (offline by default, ``run_dir/wandb``)
+    when ``logger.wandb``: a new wandb run in :func:`wandb_group`, with the resolved config as its
+    hyper-parameters. Close it with :func:`finish_loggers` when the run ends (``binpack.train`` does)."""
     from torchrl.record.loggers import CSVLogger
 
     loggers = [CSVLogger(exp_name="csv", log_dir=str(run_dir / "logs"))]
@@ -183,15 +236,56 @@ def make_logger(cfg, run_dir: Path):
         try:
             from torchrl.record.loggers import WandbLogger
 
-            loggers.append(
-                WandbLogger(
-                    exp_name=cfg.logger.exp_name or run_dir.name,
-                    offline=cfg.logger.mode == "offline",
-                    save_dir=str(run_dir),
-                    project=cfg.logger.project,
-                    group=cfg.logger.group,
-                )
+            logger = WandbLogger(
+                exp_name=cfg.logger.exp_name or run_dir.name,
+                offline=cfg.logger.mode == "offline",
+                save_dir=str(run_dir),
+                project=cfg.logger.project,
+                group=wandb_group(cfg),
+                # a run this process left open (a multirun job that died before finish_loggers)
+                # is finished, never returned for this run to log into
+                reinit="finish_previous",
+                # TorchRL's package list would sit under config["env"], the env settings' key;
+                # wandb's own files/requirements.txt records the packages
+                log_env_packages=False,
             )
+            logger.log_hparams(cfg)
+            loggers.append(logger)
         except Exception as error:  # wandb is optional at run time; CSV carries on
-            print(f"wandb logger unavailable ({type(error).__name__}: {error}); logging to CSV only")
+            import logging
+
+            logging.getLogger(__name__).warning(
+                "wandb logger unavailable (%s: %s); logging to CSV only", type(error).__name__, error)
     return loggers
+
+
+def wandb_group(cfg) -> str:
+    """The wandb group of a run: ``logger.group`` (``<dataset>-<agent>``) for a single run; in a
+    Hydra multirun (any launcher: basic, submitit local or SLURM) one group for all its jobs, named
+    after the sweep folder (``multirun/20250101-120000`` -> ``20250101-120000``; every job resolves
+    the same ``hydra.sweep.dir``), unless ``logger.group`` is set on the command line."""
+    try:
+        from hydra.core.hydra_config import HydraConfig
+        from hydra.types import RunMode
+
+        hydra_cfg = HydraConfig.get()
+    except (ImportError, ValueError):  # not inside a Hydra app
+        return cfg.logger.group
+    explicit = any(o.lstrip("+~").startswith("logger.group=") for o in hydra_cfg.overrides.task)
+    if hydra_cfg.mode != RunMode.MULTIRUN or explicit:
+        return cfg.logger.group
+    return Path(hydra_cfg.sweep.dir).name
+
+
+def finish_loggers(loggers=(), exit_code: int = 0) -> None:
+    """Finish the wandb run of ``loggers``, and any wandb run still open in this process (so the next
+    job of a multirun, which Hydra's basic launcher runs in the same process, starts its own run).
+    ``exit_code`` != 0 marks the run failed. Nothing to do (and wandb not imported) without one."""
+    import sys
+
+    for logger in loggers:
+        if type(logger).__name__ == "WandbLogger":
+            logger.experiment.finish(exit_code=exit_code)
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:  # None once finished
+        wandb.run.finish(exit_code=exit_code)

@@ -1,30 +1,44 @@
-"""Off-policy actor-critic training of the diffusion (or categorical) packing agent.
+"""Training of the packing agents: off-policy discrete SAC (the paper's actor-critic) or PPO.
 
 ``python -m binpack.train env=rs agent=diffusion collector.total_frames=20000
 hydra.run.dir=outputs/rs-short`` trains in the run folder, logging to CSV (and offline
-wandb), validating periodically on held-out generated sequences through the evaluation
-harness' code, and writing ``checkpoint.pt`` (resume), ``best.pt`` (best validation) and
-``final.pt``. Run the same command again to resume from ``checkpoint.pt``. Sweeps:
-``python -m binpack.train -m agent.diffusion.steps=5,10,100`` (one folder per run under
-``multirun/``, one wandb group).
+wandb) and through ``logging`` (Hydra's ``train.log``), validating periodically on held-out
+generated sequences through the evaluation harness' code, and writing ``checkpoint.pt``
+(every ``checkpoint.every_updates`` updates and ``checkpoint.every_minutes``), ``best.pt``
+(best validation), ``final.pt`` and ``progress.json``. Run the same command again to resume
+from ``checkpoint.pt`` (a run killed after its last frame resumes into its final validation).
+``loss=ppo`` trains on-policy with TorchRL's ``ClipPPOLoss`` and ``GAE`` instead. Sweeps:
+``python -m binpack.train -m agent.diffusion.steps=5,10,100``.
 
-The loop, top to bottom: collect a batch with the current policy (mask-aware random during
-the warm-up), store it, run ``optim.updates_per_batch`` SAC updates on uniform replay
-samples, soft-update the target critics, push the new weights to the collector, log.
+One iteration, top to bottom: collect ``collector.workers * envs * steps`` frames with the
+current policy from batched envs; then
+
+* ``loss=sac``: turn them into ``loss.n_steps``-step transitions, store them compactly in the
+  replay buffer, and once ``collector.init_frames`` are stored run as many SAC updates of
+  ``optim.batch_size`` as ``optim.replay_ratio`` (sampled transitions per collected frame)
+  asks for, soft-updating the target critics after each;
+* ``loss=ppo``: compute GAE advantages on the batch and run ``loss.epochs`` passes of
+  ``ClipPPOLoss`` over it in minibatches of ``optim.batch_size``;
+
+push the new weights to the collector, log, validate, checkpoint.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
 import torch
-from torchrl.objectives import SoftUpdate
+from omegaconf import OmegaConf
 
-from binpack.checkpoint import load_checkpoint, save_checkpoint
+from binpack.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from binpack.evaluate import env_kwargs, exit_on_bad_input, run_episodes
 from binpack.factory import (
+    agent_config,
+    frames_per_batch,
+    make_advantage,
     make_agent,
     make_collector,
     make_env,
@@ -34,7 +48,14 @@ from binpack.factory import (
     make_replay_buffer,
     stored_transitions,
 )
-from binpack.modules import RandomWarmup
+from binpack.modules import logits_module_of
+from binpack.objectives import PackingSACLoss, n_step_transitions
+
+log = logging.getLogger(__name__)
+
+# env settings a checkpoint's networks and targets depend on: a resume must not change them
+RESUME_KEYS = ("container", "orientations", "support", "support_params", "action_mode", "num_candidates",
+               "lookahead", "weights", "load_order", "reward_scale", "items")
 
 
 def validate(actor, cfg) -> float:
@@ -47,128 +68,223 @@ def validate(actor, cfg) -> float:
     return sum(r.utilization for r in records) / len(records)
 
 
-def update(loss, optimizers, batch, grad_clip: float) -> dict[str, float]:
-    """One SAC step on a replay batch: every loss term, one backward, every optimiser."""
-    losses = loss(batch)
-    total = sum(value for key, value in losses.items() if key.startswith("loss_"))
+def optimize(loss_terms: dict, optimizers: dict, parameters: list, grad_clip: float) -> None:
+    """One backward through every ``loss_*`` term, gradient clipping, every optimiser."""
+    total = sum(value for key, value in loss_terms.items() if key.startswith("loss_"))
     for optimizer in optimizers.values():
         optimizer.zero_grad(set_to_none=True)
     total.backward()
-    torch.nn.utils.clip_grad_norm_(loss.actor.parameters(), grad_clip)
-    torch.nn.utils.clip_grad_norm_(list(loss.qvalue_network_params.values(True, True)), grad_clip)
+    for group in parameters:
+        torch.nn.utils.clip_grad_norm_(group, grad_clip)
     for optimizer in optimizers.values():
         optimizer.step()
-    return {key: float(value.detach()) for key, value in losses.items()}
+
+
+def scalars(loss_terms: dict) -> dict[str, float]:
+    return {key: float(value.detach().mean()) for key, value in loss_terms.items()}
+
+
+class SACLearner:
+    """Replay and SAC updates at ``optim.replay_ratio`` sampled transitions per frame."""
+
+    def __init__(self, cfg, loss: PackingSACLoss, target_updater, optimizers, container) -> None:
+        self.cfg, self.loss, self.target_updater, self.optimizers = cfg, loss, target_updater, optimizers
+        self.container = container
+        self.buffer = make_replay_buffer(cfg)
+        self.credit = 0.0
+        self.parameters = [list(loss.actor.parameters()), list(loss.qvalue_network_params.values(True, True))]
+
+    def learn(self, batch, progress: dict) -> dict[str, float]:
+        cfg = self.cfg
+        transitions = n_step_transitions(batch, cfg.loss.n_steps, cfg.loss.gamma)
+        self.buffer.extend(stored_transitions(transitions, self.container))
+        if len(self.buffer) < max(cfg.collector.init_frames, cfg.optim.batch_size):
+            return {}
+        self.credit += batch.numel() * cfg.optim.replay_ratio / cfg.optim.batch_size
+        metrics: dict[str, float] = {}
+        while self.credit >= 1:
+            self.credit -= 1
+            terms = self.loss(self.buffer.sample().to(cfg.device))
+            optimize(terms, self.optimizers, self.parameters, cfg.optim.grad_clip)
+            self.target_updater.step()
+            progress["updates"] += 1
+            progress["sampled"] += cfg.optim.batch_size
+            metrics = scalars(terms)
+        return metrics
+
+
+class PPOLearner:
+    """GAE on the collected batch, then ``loss.epochs`` passes of minibatch PPO updates."""
+
+    def __init__(self, cfg, loss, optimizers) -> None:
+        self.cfg, self.loss, self.optimizers = cfg, loss, optimizers
+        self.advantage = make_advantage(cfg, loss.critic_network)
+        self.buffer = make_replay_buffer(cfg, size=frames_per_batch(cfg))
+        self.parameters = [list(loss.actor_network_params.values(True, True)),
+                           list(loss.critic_network_params.values(True, True))]
+
+    def learn(self, batch, progress: dict) -> dict[str, float]:
+        cfg = self.cfg
+        with torch.no_grad():
+            batch = self.advantage(batch.to(cfg.device))
+        flat = batch.reshape(-1)
+        metrics: dict[str, float] = {}
+        for _ in range(cfg.loss.epochs):
+            order = torch.randperm(flat.numel(), device=flat.device)
+            for start in range(0, flat.numel(), cfg.optim.batch_size):
+                terms = self.loss(flat[order[start:start + cfg.optim.batch_size]])
+                optimize(terms, self.optimizers, self.parameters, cfg.optim.grad_clip)
+                progress["updates"] += 1
+                progress["sampled"] += min(cfg.optim.batch_size, flat.numel() - start)
+                metrics = scalars(terms)
+        return metrics
+
+
+def run_config(cfg, probe) -> dict:
+    """The env settings a checkpoint records (and a resume must match)."""
+    return {**env_kwargs(cfg.env), "container": list(probe.container), "items": cfg.env["items"]}
+
+
+def check_resume(trained: dict, current: dict, path: Path) -> None:
+    for key in RESUME_KEYS:
+        want, have = trained.get(key), current.get(key)
+        if key == "container":
+            want, have = list(want or []), list(have)
+        if want != have:
+            raise CheckpointError(
+                f"{path}: the run was trained with env.{key}={want!r}, not {have!r}; "
+                f"resume with the same setting or train in a new folder"
+            )
+
+
+def clean_run_dir(run_dir: Path, frames: int) -> None:
+    """Before resuming: remove temporary files of interrupted checkpoint writes, and CSV log
+    rows written after the checkpoint (they are logged again)."""
+    for leftover in run_dir.glob(".*.pt.*"):
+        leftover.unlink()
+    for csv in (run_dir / "logs").rglob("*.csv"):
+        rows = csv.read_text().splitlines(keepends=True)
+        kept = [row for row in rows if row.split(",", 1)[0].isdigit() and int(row.split(",", 1)[0]) <= frames]
+        if len(kept) != len(rows):
+            csv.write_text("".join(kept))
 
 
 def train(cfg, run_dir: Path) -> dict:
     """Train per ``cfg`` in ``run_dir``; returns the final progress record."""
-    from omegaconf import OmegaConf
-
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     probe = make_env(cfg, batch_size=1)
     actor, critic = make_agent(cfg, probe)
-    loss = make_loss(cfg, actor, critic)
-    target_updater = SoftUpdate(loss, tau=cfg.loss.tau)
+    actor.to(cfg.device)
+    critic.to(cfg.device)
+    loss, target_updater = make_loss(cfg, actor, critic)
     optimizers = make_optimizers(cfg, loss)
-    progress = {"frames": 0, "updates": 0, "best_validation": -1.0, "episodes": 0}
+    progress = {"frames": 0, "updates": 0, "sampled": 0, "episodes": 0, "best_validation": -1.0, "wall_s": 0.0}
     checkpoint_path = run_dir / "checkpoint.pt"
-    env_config = {**env_kwargs(cfg.env), "container": list(probe.container), "items": cfg.env["items"]}
-    agent_config = OmegaConf.to_container(cfg.agent, resolve=True)
+    env_config = run_config(cfg, probe)
+    agent = agent_config(cfg)
     full_config = OmegaConf.to_container(cfg, resolve=True)
     if cfg.resume and checkpoint_path.exists():
         payload = load_checkpoint(checkpoint_path)
-        actor.load_state_dict(payload["actor"])
-        critic.load_state_dict(payload["critic"])
-        loss.load_state_dict(payload["loss"])
-        for name, optimizer in optimizers.items():
-            optimizer.load_state_dict(payload["optimizers"][name])
+        check_resume(payload["env"], env_config, checkpoint_path)
+        payload_weights(payload, actor, critic, loss, optimizers)
         progress.update(payload["progress"])
-        print(f"resuming from {checkpoint_path} at {progress['frames']} frames")
+        if "rng" in payload:
+            torch.set_rng_state(payload["rng"])
+        clean_run_dir(run_dir, progress["frames"])
+        log.info("resuming from %s at %d frames", checkpoint_path, progress["frames"])
+    started = time.perf_counter() - progress["wall_s"]  # wall time accumulates over resumes
 
     def save(path: Path) -> None:
         progress["wall_s"] = time.perf_counter() - started
-        save_checkpoint(path, env_config=env_config, agent=agent_config, config=full_config, actor=actor,
-                        critic=critic, loss=loss, optimizers=optimizers, progress=progress)
+        save_checkpoint(path, env_config=env_config, agent=agent, config=full_config, actor=actor, critic=critic,
+                        loss=loss, optimizers=optimizers, progress=progress, rng=torch.get_rng_state())
 
-    started = time.perf_counter() - progress.get("wall_s", 0.0)  # wall time accumulates over resumes
     remaining = cfg.collector.total_frames - progress["frames"]
-    if remaining <= 0:
-        return progress
-    # after a resume the buffer is empty: refill it with the trained policy, not at random
-    warmup = progress["frames"] < cfg.collector.init_random_frames
-    teacher = None
-    if cfg.collector.warmup_policy != "random":
-        from binpack.heuristics import make_heuristic
+    if remaining > 0:
+        collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
+                          remaining)
+    return finish(cfg, run_dir, actor, progress, save)
 
-        teacher = make_heuristic(cfg.collector.warmup_policy, probe)
-    policy = RandomWarmup(actor, warmup=warmup, teacher=teacher)
-    collector_cfg = OmegaConf.merge(cfg, {"collector": {"total_frames": remaining}})
-    collector = make_collector(collector_cfg, policy, env_seed=cfg.seed + progress["frames"])
-    buffer = make_replay_buffer(cfg)
-    loggers = make_logger(cfg, run_dir)
-    start_updates = max(cfg.collector.init_random_frames, cfg.optim.batch_size) if warmup else 0
-    next_validation = (progress["frames"] // cfg.validation.every_frames + 1) * cfg.validation.every_frames
-    last_checkpoint = progress["updates"]
-    recent: list[float] = []
-    metrics: dict[str, float] = {}
+
+def payload_weights(payload: dict, actor, critic, loss, optimizers) -> None:
+    logits_module_of(actor).load_state_dict(payload["actor"])
+    critic.load_state_dict(payload["critic"])
+    loss.load_state_dict(payload["loss"])
+    for name, optimizer in optimizers.items():
+        optimizer.load_state_dict(payload["optimizers"][name])
+
+
+def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
+                      remaining) -> None:
     from tqdm.auto import tqdm
 
-    bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True)
+    learner = (SACLearner(cfg, loss, target_updater, optimizers, probe.container) if cfg.loss.name == "sac"
+               else PPOLearner(cfg, loss, optimizers))
+    collector = make_collector(cfg, actor, env_seed=cfg.seed + progress["frames"], total_frames=remaining)
+    loggers = make_logger(cfg, run_dir)
+    every = cfg.validation.every_frames
+    next_validation = (progress["frames"] // every + 1) * every
+    last_checkpoint = (progress["updates"], time.perf_counter())
+    recent: list[float] = []
+    metrics: dict[str, float] = {}
+    bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True,
+               disable=not cfg.progress_bar)
     try:
         for step, batch in enumerate(collector):
-            buffer.extend(stored_transitions(batch))
             frames = batch.numel()
             progress["frames"] += frames
             bar.update(frames)
             ended = batch["next", "done"].reshape(-1)
             if ended.any():
-                finished = batch["next", "utilization"].reshape(-1)[ended]
-                recent = (recent + finished.tolist())[-200:]
+                recent = (recent + batch["next", "utilization"].reshape(-1)[ended].tolist())[-500:]
                 progress["episodes"] += int(ended.sum())
-            if policy.warmup and progress["frames"] >= cfg.collector.init_random_frames:
-                policy.warmup.fill_(False)
-            if len(buffer) >= max(start_updates, cfg.optim.batch_size):
-                for _ in range(cfg.optim.updates_per_batch):
-                    metrics = update(loss, optimizers, buffer.sample(), cfg.optim.grad_clip)
-                    target_updater.step()
-                    progress["updates"] += 1
+            metrics = learner.learn(batch, progress) or metrics
             collector.update_policy_weights_()
-            if recent:
-                bar.set_postfix(utilization=f"{sum(recent) / len(recent):.3f}", updates=progress["updates"])
+            elapsed = time.perf_counter() - started
             if step % cfg.logger.log_every == 0:
-                scalars = {**metrics, "train_utilization": sum(recent) / len(recent) if recent else 0.0,
-                           "episodes": progress["episodes"], "updates": progress["updates"],
-                           "frames_per_s": (progress["frames"]) / (time.perf_counter() - started + 1e-9)}
+                values = {**metrics, "train_utilization": sum(recent) / len(recent) if recent else 0.0,
+                          "episodes": progress["episodes"], "updates": progress["updates"],
+                          "frames_per_s": progress["frames"] / elapsed, "sampled_per_s": progress["sampled"] / elapsed}
                 for logger in loggers:
-                    for key, value in scalars.items():
+                    for key, value in values.items():
                         logger.log_scalar(key, value, step=progress["frames"])
+                log.info("frames %d  updates %d  train utilisation %.3f  %.0f frames/s", progress["frames"],
+                         progress["updates"], values["train_utilization"], values["frames_per_s"])
             if progress["frames"] >= next_validation:
                 score = validate(actor, cfg)
-                next_validation += cfg.validation.every_frames
+                next_validation += every
                 for logger in loggers:
                     logger.log_scalar("validation_utilization", score, step=progress["frames"])
                 if score > progress["best_validation"]:
                     progress["best_validation"] = score
                     save(run_dir / "best.pt")
-                tqdm.write(f"frames {progress['frames']}: validation utilisation {score:.4f}")
-            if progress["updates"] - last_checkpoint >= cfg.checkpoint.every_updates:
-                save(checkpoint_path)
-                last_checkpoint = progress["updates"]
+                log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
+                         progress["best_validation"])
+            updates_since, time_since = progress["updates"] - last_checkpoint[0], time.perf_counter() - last_checkpoint[1]
+            if updates_since >= cfg.checkpoint.every_updates or time_since >= 60 * cfg.checkpoint.every_minutes:
+                save(run_dir / "checkpoint.pt")
+                last_checkpoint = (progress["updates"], time.perf_counter())
     finally:
         bar.close()
         collector.shutdown()
-        save(checkpoint_path)
+        save(run_dir / "checkpoint.pt")
+
+
+def finish(cfg, run_dir: Path, actor, progress: dict, save) -> dict:
+    """Final validation, ``best.pt``, ``final.pt`` and ``progress.json`` (also when a resumed
+    run had collected every frame before it was interrupted)."""
     score = validate(actor, cfg)
     progress["final_validation"] = score
-    if score > progress["best_validation"]:
+    if score > progress["best_validation"] or not (run_dir / "best.pt").exists():
         progress["best_validation"] = score
         save(run_dir / "best.pt")
     save(run_dir / "final.pt")
-    save(checkpoint_path)
+    save(run_dir / "checkpoint.pt")
     (run_dir / "progress.json").write_text(json.dumps(progress, indent=2) + "\n")
+    log.info("done: %d frames, %d updates, best validation %.4f", progress["frames"], progress["updates"],
+             progress["best_validation"])
     return progress
 
 
@@ -177,13 +293,21 @@ def main() -> None:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig
 
-    from binpack.evaluate import REPO_ROOT
+    from binpack.evaluate import CONFIG_DIR
+    from binpack.factory import finish_loggers
 
-    @hydra.main(config_path=str(REPO_ROOT / "conf"), config_name="train", version_base="1.3")
+    @hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
     def app(cfg: DictConfig) -> None:
         run_dir = Path(HydraConfig.get().runtime.output_dir)
-        with exit_on_bad_input("binpack.train"):
-            progress = train(cfg, run_dir)
+        # the run's wandb run ends with the run, failed or not: Hydra's basic launcher runs the jobs
+        # of a multirun one after another in this process, each must log into its own
+        try:
+            with exit_on_bad_input("binpack.train"):
+                progress = train(cfg, run_dir)
+        except BaseException:
+            finish_loggers(exit_code=1)
+            raise
+        finish_loggers()
         print(json.dumps(progress, indent=2))
         if cfg.final_evaluation.num_sequences > 0:
             from binpack.evaluate import evaluate, markdown_table, write_evaluation

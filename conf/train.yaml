@@ -14,6 +14,8 @@ env:
 
 seed: 0
 threads: 2                  # torch threads of the learner
+device: cpu                 # torch device of the networks, losses and replay storage (cuda: a GPU)
+progress_bar: true          # tqdm on the terminal (progress lines also go to train.log)
 resume: true                # continue from the run folder's checkpoint.pt when present
 validation:
   every_frames: 20000
@@ -21,6 +23,7 @@ validation:
   seed: 7777
 checkpoint:
   every_updates: 1000
+  every_minutes: 5          # also by wall time, so a short run is never without a checkpoint
 final_evaluation:
   num_sequences: 0          # > 0: evaluate the final policy on the env's test file
   latency_decisions: 200

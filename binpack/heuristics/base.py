@@ -24,8 +24,8 @@ from typing import Sequence
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 
+from binpack.batched import EnvShape, PackingModule
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
 
 
@@ -76,12 +76,14 @@ class Placements:
         return (((self.z.double() * L + self.grid("x")) * W + self.grid("y")) * num_orient + self.grid("o"))
 
 
-class Heuristic(TensorDictModuleBase):
-    """Base class: subclasses implement :meth:`score` (N, O, L, W), lower is better.
+class Heuristic(PackingModule):
+    """Base class: subclasses implement :meth:`score` (N, O, L, W), lower is better. Any
+    leading batch shape; a tensordict of another env shape fails with the mismatch named.
 
     Args:
         container, orientations: the env's.
-        action_mode: ``"grid"`` or ``"candidates"``.
+        action_mode: ``"grid"`` or ``"candidates"``; num_candidates: K in candidates mode
+            (None: any).
         item_types: (T, 3) sizes of the item types of the source (used by some rules).
         side_range: (min, max) of every item side (default 1 .. the largest container side).
         seed: for randomised heuristics.
@@ -97,11 +99,15 @@ class Heuristic(TensorDictModuleBase):
         item_types: torch.Tensor | None = None,
         side_range: tuple[int, int] | None = None,
         seed: int = 0,
+        num_candidates: int | None = None,
     ) -> None:
         super().__init__()
         self.container = tuple(int(v) for v in container)
         self.orientations = orientations
         self.action_mode = action_mode
+        L, W, _ = self.container
+        actions = orientations * L * W if action_mode == "grid" else num_candidates
+        self.env_shape = EnvShape(self.container, orientations, action_mode, actions, lookahead=None)
         self.in_keys = ["height_map", "item", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
         self.out_keys = ["action"]
         self.item_types = item_types
@@ -118,6 +124,7 @@ class Heuristic(TensorDictModuleBase):
             env.action_mode,
             item_types=item_types_of(env.source),
             side_range=env.source.side_range,
+            num_candidates=env.num_candidates if env.action_mode == "candidates" else None,
             **kwargs,
         )
 
@@ -148,7 +155,7 @@ class Heuristic(TensorDictModuleBase):
         grid_action = orientation * (L * W) + features[..., 0] * W + features[..., 1]
         return grid_action, tensordict["action_mask"] & same.any(-1)
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def compute(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         placements = self.placements(tensordict)
         n = placements.z.shape[0]
         score = self.score(placements).double().reshape(n, -1)
@@ -159,8 +166,7 @@ class Heuristic(TensorDictModuleBase):
         else:
             grid_action, valid = self._candidate_actions(tensordict, placements.sizes)
             action = _best(score.gather(1, grid_action), dbl.gather(1, grid_action), valid)
-        tensordict.set("action", action)
-        return tensordict
+        return {"action": action}
 
 
 def _best(score: torch.Tensor, tie_break: torch.Tensor, feasible: torch.Tensor) -> torch.Tensor:

@@ -1,32 +1,39 @@
-"""Neural modules: state encoder, diffusion and categorical actors, twin critic, mask predictor.
+"""Neural modules: state encoder, diffusion and categorical actors, critics, mask predictor.
 
-Each is importable alone and speaks TensorDict (reads the env's ``state``, ``action_mask``,
-``candidates``), without Hydra.
+Each is importable alone, speaks TensorDict (reads the env's ``height_map``, ``items``,
+``action_mask``, ``candidates``) with any leading batch shape, and needs no Hydra. Actors are
+logits modules under TorchRL's ``ProbabilisticActor`` (:func:`make_actor`).
 """
 
-from binpack.modules.categorical import CategoricalActor
-from binpack.modules.critic import QNetwork, TwinQCritic
-from binpack.modules.diffusion import DiffusionActor, NoiseSchedule
-from binpack.modules.encoder import Observation, StateEncoder, candidate_features, prepare_observation
-from binpack.modules.features import PLANES, PlacementPlanes
-from binpack.modules.exploration import RandomWarmup
-from binpack.modules.policy import MASKED_LOGIT, DiscretePolicy, MaskPredictor, masked_logits
+from binpack.modules.categorical import CategoricalLogits
+from binpack.modules.critic import CandidateScorer, QValueNetwork, TwinQCritic, ValueNetwork
+from binpack.modules.diffusion import DiffusionLogits, NoiseSchedule
+from binpack.batched import EnvShape, PackingModule
+from binpack.modules.encoder import Observation, StateEncoder, state_planes
+from binpack.modules.features import CANDIDATE_FEATURES, PLANES, PlacementPlanes, candidate_placement_features
+from binpack.modules.policy import MASKED_LOGIT, LogitsModule, MaskPredictor, logits_module_of, make_actor, masked_logits
 
 __all__ = [
+    "CANDIDATE_FEATURES",
     "MASKED_LOGIT",
-    "CategoricalActor",
-    "DiffusionActor",
-    "DiscretePolicy",
+    "PLANES",
+    "CandidateScorer",
+    "CategoricalLogits",
+    "DiffusionLogits",
+    "EnvShape",
+    "LogitsModule",
     "MaskPredictor",
     "NoiseSchedule",
-    "QNetwork",
-    "RandomWarmup",
+    "Observation",
+    "PackingModule",
+    "PlacementPlanes",
+    "QValueNetwork",
     "StateEncoder",
     "TwinQCritic",
-    "Observation",
-    "PLANES",
-    "PlacementPlanes",
-    "candidate_features",
-    "prepare_observation",
+    "ValueNetwork",
+    "candidate_placement_features",
+    "logits_module_of",
+    "make_actor",
     "masked_logits",
+    "state_planes",
 ]

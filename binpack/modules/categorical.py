@@ -3,8 +3,10 @@
 Example:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> actor = CategoricalActor(in_channels=4, container=(10, 10, 10), orientations=2)
-    >>> td = TensorDict({"state": torch.zeros(2, 4, 10, 10),
+    >>> from binpack.modules import make_actor
+    >>> actor = make_actor(CategoricalLogits(container=(10, 10, 10), orientations=2, channels=(8,), embedding=16))
+    >>> td = TensorDict({"height_map": torch.zeros(2, 10, 10, dtype=torch.long),
+    ...                  "items": torch.full((2, 1, 3), 3),
     ...                  "action_mask": torch.ones(2, 200, dtype=torch.bool)}, batch_size=[2])
     >>> actor(td)["logits"].shape
     torch.Size([2, 200])
@@ -18,58 +20,40 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
-from binpack.modules.critic import CandidateScorer, input_keys, make_planes
-from binpack.modules.encoder import StateEncoder, candidate_features, prepare_observation
-from binpack.modules.policy import DiscretePolicy
+from binpack.modules.critic import CandidateScorer
+from binpack.modules.encoder import StateEncoder, candidate_inputs
+from binpack.modules.features import CANDIDATE_FEATURES
+from binpack.modules.policy import LogitsModule
 
 
-class CategoricalActor(DiscretePolicy):
+class CategoricalLogits(LogitsModule):
     """Logits straight from the encoder: a 1x1-conv head plus a global read-out (grid), or a
-    per-candidate MLP (candidates), then the same masked softmax as the diffusion actor."""
+    per-candidate MLP (candidates); options of :class:`~binpack.modules.policy.LogitsModule`."""
 
     def __init__(
         self,
-        in_channels: int,
         container: Sequence[int],
         orientations: int,
         action_mode: str = "grid",
         num_candidates: int = 64,
+        lookahead: int = 1,
         channels: Sequence[int] = (32, 64, 64),
         embedding: int = 256,
-        hidden: int = 256,
-        planes: Sequence[str] = ("mask",),
-        side_range: tuple[int, int] | None = None,
-        mask_mode: str = "true",
-        mask_predictor: nn.Module | None = None,
+        hidden: int = 128,
+        **options,
     ) -> None:
-        super().__init__(action_mode, mask_mode, mask_predictor)
-        L, W, _ = container
-        self.container = tuple(container)
-        self.orientations = orientations
-        self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
-        self.planes = make_planes(container, orientations, action_mode, planes, side_range)
-        self.in_keys = input_keys(action_mode, self.planes)
-        encoder_channels = in_channels + (self.planes.channels if self.planes is not None else 0)
-        self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)
+        super().__init__(container, orientations, action_mode, num_candidates, lookahead, **options)
+        L, W, _ = self.container
+        self.encoder = StateEncoder(self.in_channels, (L, W), channels, embedding)
         width = self.encoder.out_channels
-        extra = len(self.planes.names) if self.planes is not None else 0
         if action_mode == "grid":
             self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
             self.global_ = nn.Linear(embedding, self.num_actions)
         else:
-            self.score = CandidateScorer(width + 6 + extra, embedding, hidden, layers=1)
+            self.score = CandidateScorer(width + 6 + len(CANDIDATE_FEATURES), embedding, hidden, layers=1)
 
-    def _encode(self, td: TensorDictBase):
-        observation = prepare_observation(td, self.planes, self.action_mode, self.orientations)
-        return (*self.encoder(observation.planes), observation)
-
-    def features(self, td: TensorDictBase) -> torch.Tensor:
-        return self._encode(td)[1]
-
-    def logits_and_features(self, td: TensorDictBase, **unused):
-        fmap, flat, observation = self._encode(td)
+    def raw_logits(self, td: TensorDictBase, observation, train: bool) -> tuple[torch.Tensor, torch.Tensor]:
+        fmap, flat = self.encoder(observation.planes)
         if self.action_mode == "grid":
-            raw = self.local(fmap).flatten(1) + self.global_(flat)
-        else:
-            raw = self.score(candidate_features(fmap, observation, self.container), flat)
-        return self.apply_mask(raw, td, flat), flat
+            return self.local(fmap).flatten(1) + self.global_(flat), flat
+        return self.score(candidate_inputs(fmap, observation, self.container), flat), flat

@@ -1,15 +1,22 @@
-"""The CNN critic: twin heads giving Q(s, .) for every action at once.
+"""The CNN critics: Q(s, .) for every action at once, twin Q, and a state value V(s).
 
 Grid mode: a 1x1-conv head on the encoder's feature map gives one value per (orientation,
 cell), plus a linear read-out of the flat embedding for global context; the flattened
 (O, L, W) order is the env's action order. Candidates mode: an MLP scores each candidate
-from the feature map at its cell, its features and the flat embedding.
+from the feature map at its cell, its placement features and the flat embedding.
+
+* :class:`QValueNetwork` writes ``action_value`` (..., A): TorchRL's ``QValueActor`` /
+  ``DQNLoss`` / ``DiscreteSACLoss`` take it as their value network.
+* :class:`TwinQCritic` writes ``action_value`` (..., 2, A) from two independent networks
+  (:class:`~binpack.objectives.PackingSACLoss` takes the twin minimum).
+* :class:`ValueNetwork` writes ``state_value`` (..., 1) (TorchRL's ``GAE`` / ``ClipPPOLoss``).
 
 Example:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> critic = TwinQCritic(in_channels=4, container=(10, 10, 10), orientations=6)
-    >>> td = TensorDict({"state": torch.zeros(3, 4, 10, 10),
+    >>> critic = TwinQCritic(container=(10, 10, 10), orientations=6, channels=(8,), embedding=16)
+    >>> td = TensorDict({"height_map": torch.zeros(3, 10, 10, dtype=torch.long),
+    ...                  "items": torch.full((3, 1, 3), 2),
     ...                  "action_mask": torch.ones(3, 600, dtype=torch.bool)}, batch_size=[3])
     >>> critic(td)["action_value"].shape
     torch.Size([3, 2, 600])
@@ -21,32 +28,22 @@ from typing import Sequence
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torch import nn
 
-from binpack.modules.encoder import Observation, StateEncoder, candidate_features, prepare_observation
-from binpack.modules.features import PlacementPlanes
-
-
-def make_planes(container, orientations: int, action_mode: str, names, side_range=None) -> PlacementPlanes | None:
-    """The placement planes an encoder reads (None when there are none). The ``mask`` plane
-    exists in grid mode only (in candidates mode the mask is per candidate) and is skipped."""
-    names = tuple(n for n in (names or ()) if action_mode == "grid" or n != "mask")
-    if not names:
-        return None
-    return PlacementPlanes(container, orientations, names, grid_mask=action_mode == "grid", side_range=side_range)
-
-
-def input_keys(action_mode: str, planes: PlacementPlanes | None) -> list[str]:
-    keys = ["state", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
-    needed = list(planes.in_keys if planes is not None else [])
-    if planes is not None and action_mode == "candidates":
-        needed.append("item")
-    return keys + [k for k in dict.fromkeys(needed) if k not in keys]
+from binpack.batched import EnvShape, PackingModule
+from binpack.modules.encoder import (
+    Observation,
+    StateEncoder,
+    candidate_inputs,
+    observation_in_keys,
+    prepare_observation,
+)
+from binpack.modules.features import CANDIDATE_FEATURES
+from binpack.modules.policy import make_planes, num_actions
 
 
 class CandidateScorer(nn.Module):
-    """One score per candidate from its features and the state embedding: an MLP whose first
+    """One score per candidate from its inputs and the state embedding: an MLP whose first
     layer is split so the embedding's part is computed once per state, not per candidate."""
 
     def __init__(self, features: int, embedding: int, hidden: int, layers: int = 2) -> None:
@@ -63,70 +60,137 @@ class CandidateScorer(nn.Module):
         return self.body(hidden).squeeze(-1)
 
 
-class QNetwork(nn.Module):
-    """One Q(s, .) network: its own encoder and an action head."""
+class _CriticBase(PackingModule):
+    """Env shape, planes and input keys shared by the critics."""
 
-    def __init__(
-        self,
-        in_channels: int,
-        container: Sequence[int],
-        orientations: int,
-        action_mode: str = "grid",
-        channels: Sequence[int] = (32, 64, 64),
-        embedding: int = 256,
-        hidden: int = 128,
-        candidate_extra: int = 0,
-    ) -> None:
+    def __init__(self, container, orientations, action_mode, num_candidates, lookahead, planes, side_range) -> None:
+        super().__init__()
+        self.container = tuple(int(v) for v in container)
+        self.orientations = orientations
+        self.action_mode = action_mode
+        self.num_actions = num_actions(container, orientations, action_mode, num_candidates)
+        self.env_shape = EnvShape(self.container, orientations, action_mode, self.num_actions, lookahead)
+        self.planes = make_planes(container, orientations, action_mode, planes, side_range)
+        self.in_channels = 1 + 3 * lookahead + (self.planes.channels if self.planes is not None else 0)
+        self.in_keys = observation_in_keys(action_mode)
+
+    def observe(self, td: TensorDictBase) -> Observation:
+        return prepare_observation(td, self.container, self.planes, self.action_mode)
+
+
+class QHead(nn.Module):
+    """Q(s, .) of one network from its encoder's outputs."""
+
+    def __init__(self, encoder: StateEncoder, container, orientations: int, action_mode: str, hidden: int) -> None:
         super().__init__()
         L, W, _ = container
         self.container = tuple(container)
         self.action_mode = action_mode
-        self.encoder = StateEncoder(in_channels, (L, W), channels, embedding)
-        width = self.encoder.out_channels
+        width, embedding = encoder.out_channels, encoder.embedding
         if action_mode == "grid":
             self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
             self.global_ = nn.Linear(embedding, orientations * L * W)
         else:
-            self.score = CandidateScorer(width + 6 + candidate_extra, embedding, hidden, layers=2)
+            self.score = CandidateScorer(width + 6 + len(CANDIDATE_FEATURES), embedding, hidden, layers=2)
 
-    def forward(self, observation: Observation) -> torch.Tensor:
-        fmap, flat = self.encoder(observation.planes)
+    def forward(self, fmap: torch.Tensor, flat: torch.Tensor, observation: Observation) -> torch.Tensor:
         if self.action_mode == "grid":
             return self.local(fmap).flatten(1) + self.global_(flat)
-        return self.score(candidate_features(fmap, observation, self.container), flat)
+        return self.score(candidate_inputs(fmap, observation, self.container), flat)
 
 
-class TwinQCritic(TensorDictModuleBase):
-    """Two independent :class:`QNetwork` s reading the env's tensordict; writes
-    ``action_value`` (N, 2, A). ``planes``: placement feature planes fed to the encoders
-    (:mod:`binpack.modules.features`)."""
+class QValueNetwork(_CriticBase):
+    """One Q(s, .) network (its own encoder and action head), writing ``action_value``."""
 
     def __init__(
         self,
-        in_channels: int,
         container: Sequence[int],
         orientations: int,
         action_mode: str = "grid",
-        planes: Sequence[str] = ("mask",),
+        num_candidates: int = 64,
+        lookahead: int = 1,
+        planes: Sequence[str] = (),
+        side_range: tuple[int, int] | None = None,
+        channels: Sequence[int] = (32, 64, 64),
+        embedding: int = 256,
+        hidden: int = 128,
+    ) -> None:
+        super().__init__(container, orientations, action_mode, num_candidates, lookahead, planes, side_range)
+        self.encoder = StateEncoder(self.in_channels, self.container[:2], channels, embedding)
+        self.head = QHead(self.encoder, self.container, orientations, action_mode, hidden)
+        self.out_keys = ["action_value"]
+
+    def q_values(self, observation: Observation) -> torch.Tensor:
+        fmap, flat = self.encoder(observation.planes)
+        return self.head(fmap, flat, observation)
+
+    def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+        return {"action_value": self.q_values(self.observe(td))}
+
+
+class TwinQCritic(_CriticBase):
+    """Two independent :class:`QValueNetwork` s; writes ``action_value`` (..., 2, A)."""
+
+    def __init__(
+        self,
+        container: Sequence[int],
+        orientations: int,
+        action_mode: str = "grid",
+        num_candidates: int = 64,
+        lookahead: int = 1,
+        planes: Sequence[str] = (),
         side_range: tuple[int, int] | None = None,
         **network,
     ) -> None:
-        super().__init__()
-        self.orientations = orientations
-        self.action_mode = action_mode
-        self.planes = make_planes(container, orientations, action_mode, planes, side_range)
-        channels = in_channels + (self.planes.channels if self.planes is not None else 0)
-        extra = len(self.planes.names) if self.planes is not None else 0
-        self.q1 = QNetwork(channels, container, orientations, action_mode, candidate_extra=extra, **network)
-        self.q2 = QNetwork(channels, container, orientations, action_mode, candidate_extra=extra, **network)
-        self.in_keys = input_keys(action_mode, self.planes)
+        super().__init__(container, orientations, action_mode, num_candidates, lookahead, planes, side_range)
+        shape = dict(container=container, orientations=orientations, action_mode=action_mode,
+                     num_candidates=num_candidates, lookahead=lookahead, planes=planes, side_range=side_range)
+        self.q1 = QValueNetwork(**shape, **network)
+        self.q2 = QValueNetwork(**shape, **network)
         self.out_keys = ["action_value"]
 
     def q_values(self, td: TensorDictBase) -> torch.Tensor:
-        """(N, 2, A) twin Q(s, .) for the states of ``td``."""
-        observation = prepare_observation(td, self.planes, self.action_mode, self.orientations)
-        return torch.stack([self.q1(observation), self.q2(observation)], 1)
+        """(N, 2, A) twin Q(s, .) for a flat tensordict."""
+        observation = self.observe(td)
+        return torch.stack([self.q1.q_values(observation), self.q2.q_values(observation)], 1)
 
-    def forward(self, td: TensorDictBase) -> TensorDictBase:
-        td.set("action_value", self.q_values(td))
-        return td
+    def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+        return {"action_value": self.q_values(td)}
+
+
+class ValueNetwork(_CriticBase):
+    """V(s): the encoder's flat embedding, plus (candidates mode) a pooled read-out of the
+    candidates' inputs, through an MLP; writes ``state_value`` (..., 1)."""
+
+    def __init__(
+        self,
+        container: Sequence[int],
+        orientations: int,
+        action_mode: str = "grid",
+        num_candidates: int = 64,
+        lookahead: int = 1,
+        planes: Sequence[str] = (),
+        side_range: tuple[int, int] | None = None,
+        channels: Sequence[int] = (32, 64, 64),
+        embedding: int = 256,
+        hidden: int = 128,
+    ) -> None:
+        super().__init__(container, orientations, action_mode, num_candidates, lookahead, planes, side_range)
+        self.encoder = StateEncoder(self.in_channels, self.container[:2], channels, embedding)
+        pooled = 0
+        if action_mode == "candidates":
+            self.candidate = nn.Sequential(nn.Linear(self.encoder.out_channels + 6 + len(CANDIDATE_FEATURES), hidden),
+                                           nn.ReLU())
+            pooled = hidden
+        self.value = nn.Sequential(nn.Linear(embedding + pooled, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.out_keys = ["state_value"]
+
+    def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+        observation = self.observe(td)
+        fmap, flat = self.encoder(observation.planes)
+        parts = [flat]
+        if self.action_mode == "candidates":
+            hidden = self.candidate(candidate_inputs(fmap, observation, self.container))
+            valid = td["action_mask"].unsqueeze(-1)
+            parts.append(hidden.masked_fill(~valid, 0.0).amax(1))
+        return {"state_value": self.value(torch.cat(parts, -1))}

@@ -2,23 +2,31 @@
 
 Following D2SAC-style discrete diffusion policies (REFERENCE.md section 5), the chain runs
 from Gaussian noise ``x_T`` to ``x_0`` in R^A, conditioned on the state encoding; ``x_0``
-times ``logit_scale`` are the logits of a masked-softmax categorical policy (a large finite
-negative on infeasible actions, never ``-inf``). ``RANDOM`` exploration samples the chain's
-noise and the action; ``DETERMINISTIC`` runs the noise-free chain from ``x_T = 0`` and takes
+times ``logit_scale`` are the logits (``logits`` key) of the masked categorical policy that
+:func:`~binpack.modules.policy.make_actor` puts on top (a large finite negative on infeasible
+actions, never ``-inf``). ``RANDOM`` exploration samples the chain's noise (and the actor
+samples the action); otherwise the noise-free chain runs from ``x_T = 0`` and the actor takes
 the argmax, so evaluation is reproducible and independent of the batch. Samplers: DDPM over
 all ``T`` steps (the paper's) and DDIM over a sub-sequence of ``sample_steps``; linear or
 cosine schedules; optional critic guidance (the paper's eq. 6: the reverse mean is shifted by
 ``guidance_scale * sigma_t^2 * grad_x log p(y=1 | x_t)``, with the log-likelihood of
 optimality linear in the logits, log p(y=1 | x) = <x, Q> + const, Q the critic's twin-min
 values standardised over the feasible actions, so the gradient is Q itself; DDIM applies the
-same gradient to its noise estimate); optional best-of-n (n chains, the action with the highest
-twin-min Q).
+same gradient to its noise estimate); optional best-of-n (n chains, the logits of the chain
+whose best action has the highest twin-min Q).
+
+``record_noise``: the chain's noise is written as ``chain_noise`` with the transition and
+reused when present, so the logits of a stored transition are an exact function of (state,
+noise): the exact log-probability an on-policy loss (PPO) needs.
 
 Example:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> actor = DiffusionActor(in_channels=4, container=(10, 10, 10), orientations=1, steps=10)
-    >>> td = TensorDict({"state": torch.zeros(2, 4, 10, 10),
+    >>> from binpack.modules import make_actor
+    >>> actor = make_actor(DiffusionLogits(container=(10, 10, 10), orientations=1, steps=10,
+    ...                                    channels=(8,), embedding=16, hidden=16))
+    >>> td = TensorDict({"height_map": torch.zeros(2, 10, 10, dtype=torch.long),
+    ...                  "items": torch.full((2, 1, 3), 2),
     ...                  "action_mask": torch.ones(2, 100, dtype=torch.bool)}, batch_size=[2])
     >>> actor(td)["action"].shape
     torch.Size([2])
@@ -34,9 +42,12 @@ from tensordict import TensorDictBase
 from torch import nn
 from torch.nn import functional as F
 
-from binpack.modules.critic import input_keys, make_planes
-from binpack.modules.encoder import StateEncoder, candidate_features, prepare_observation
-from binpack.modules.policy import DiscretePolicy, is_deterministic, masked_logits
+from binpack.modules.encoder import StateEncoder, candidate_inputs
+from binpack.modules.features import CANDIDATE_FEATURES
+from binpack.modules.policy import LogitsModule, is_random
+
+SAMPLERS = ("ddpm", "ddim")
+PREDICTIONS = ("x0", "epsilon")
 
 
 class NoiseSchedule(nn.Module):
@@ -152,36 +163,37 @@ class SetDenoiser(nn.Module):
         return self.body(self.x_in(inputs) + per_candidate + times).squeeze(-1)
 
 
-class DiffusionActor(DiscretePolicy):
-    """Diffusion policy over the env's discrete actions (see the module docstring).
+
+
+class DiffusionLogits(LogitsModule):
+    """Diffusion policy logits over the env's discrete actions (see the module docstring).
 
     Args:
-        in_channels: channels of the env's ``state`` planes.
-        container, orientations, action_mode, num_candidates: the env's.
+        container, orientations, action_mode, num_candidates, lookahead: the env's.
+        channels, embedding: the encoder; hidden: the denoiser's width.
         steps: T of the noise schedule (the paper: 100); ``schedule``: linear | cosine.
         sampler: chain used to act, ``"ddpm"`` (all T steps) or ``"ddim"`` (``sample_steps``).
         eta: DDIM noise (0 deterministic updates, 1 DDPM-like).
-        train_sampler, train_steps: the chain run with gradients by :meth:`logits` in training.
+        train_sampler, train_steps: the chain run with gradients in training
+            (``compute(td, train=True)``, what :class:`~binpack.objectives.PackingSACLoss` uses).
         guidance_scale: critic guidance weight (needs :meth:`attach_critic`); best_of: chains
-            per decision, the action with the highest Q wins (needs the critic too).
+            per decision, the one whose best action has the highest Q wins (needs the critic).
         logit_scale: logits = logit_scale * x_0; clip: |x_0| bound of the denoised estimate
             (a tanh soft clip, so gradients never vanish at the bound).
         prediction: what the denoiser outputs, ``"x0"`` (the denoised logits; gradients through
-            the chain stay well scaled) or ``"epsilon"`` (the noise, as in DDPM image models,
-            whose x_0 estimate divides by sqrt(alpha_bar_t) and saturates at early steps).
-        planes: placement feature planes fed to the encoder (:mod:`binpack.modules.features`).
-        mask_mode: ``"true"`` (the env's mask), ``"predicted"`` (the mask predictor's, for
-            deployment without the true mask) or ``"both"`` (true mask, plus log sigmoid of the
-            predictor's feasibility added to the logits).
+            the chain stay well scaled) or ``"epsilon"`` (the noise, as in DDPM image models).
+        record_noise: write/reuse ``chain_noise`` (exact log-probabilities for PPO).
+        options: those of :class:`~binpack.modules.policy.LogitsModule` (planes, mask
+            predictor, prior).
     """
 
     def __init__(
         self,
-        in_channels: int,
         container: Sequence[int],
         orientations: int,
         action_mode: str = "grid",
         num_candidates: int = 64,
+        lookahead: int = 1,
         channels: Sequence[int] = (32, 64, 64),
         embedding: int = 256,
         hidden: int = 128,
@@ -197,68 +209,75 @@ class DiffusionActor(DiscretePolicy):
         logit_scale: float = 10.0,
         clip: float = 1.0,
         prediction: str = "x0",
-        planes: Sequence[str] = ("mask",),
-        side_range: tuple[int, int] | None = None,
-        mask_mode: str = "true",
-        mask_predictor: nn.Module | None = None,
+        record_noise: bool = False,
+        **options,
     ) -> None:
-        super().__init__(action_mode, mask_mode, mask_predictor)
+        super().__init__(container, orientations, action_mode, num_candidates, lookahead, **options)
         for name, value in (("sampler", sampler), ("train_sampler", train_sampler)):
-            if value not in ("ddpm", "ddim"):
-                raise ValueError(f"unknown {name} {value!r}; expected 'ddpm' or 'ddim'")
-        L, W, _ = container
-        self.container = tuple(container)
-        self.orientations = orientations
-        self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
-        self.planes = make_planes(container, orientations, action_mode, planes, side_range)
-        self.in_keys = input_keys(action_mode, self.planes)
-        encoder_channels = in_channels + (self.planes.channels if self.planes is not None else 0)
-        self.encoder = StateEncoder(encoder_channels, (L, W), channels, embedding)
+            if value not in SAMPLERS:
+                raise ValueError(f"unknown {name} {value!r}; expected one of {SAMPLERS}")
+        if prediction not in PREDICTIONS:
+            raise ValueError(f"unknown prediction {prediction!r}; expected one of {PREDICTIONS}")
+        if best_of < 1:
+            raise ValueError(f"best_of must be >= 1, got {best_of}")
+        if record_noise and best_of > 1:
+            raise ValueError("record_noise and best_of > 1 exclude each other (best-of-n picks among chains)")
+        L, W, _ = self.container
+        self.encoder = StateEncoder(self.in_channels, (L, W), channels, embedding)
         if action_mode == "grid":
             self.denoiser = FlatDenoiser(self.num_actions, embedding, hidden)
         else:
-            extra = len(self.planes.names) if self.planes is not None else 0
-            self.denoiser = SetDenoiser(self.encoder.out_channels + 6 + extra, embedding, hidden)
+            self.denoiser = SetDenoiser(self.encoder.out_channels + 6 + len(CANDIDATE_FEATURES), embedding, hidden)
         self.schedule = NoiseSchedule(steps, schedule)
         self.sampler, self.sample_steps, self.eta = sampler, sample_steps, eta
         self.train_sampler, self.train_steps = train_sampler, train_steps
         self.guidance_scale, self.best_of = guidance_scale, best_of
-        if prediction not in ("x0", "epsilon"):
-            raise ValueError(f"unknown prediction {prediction!r}; expected 'x0' or 'epsilon'")
         self.logit_scale, self.clip, self.prediction = logit_scale, clip, prediction
+        self.record_noise = record_noise
+        if record_noise:
+            self.in_keys = [*self.in_keys, "chain_noise"]
+            self.out_keys = [*self.out_keys, "chain_noise"]
         self.critic: nn.Module | None = None
 
     def attach_critic(self, critic: nn.Module | None) -> None:
-        """The critic used by guidance and best-of-n (kept out of this module's parameters)."""
+        """The twin critic used by guidance and best-of-n (kept out of this module's parameters)."""
         object.__setattr__(self, "critic", critic)
 
     # ------------------------------------------------------------------ the chain
-    def condition(self, td: TensorDictBase):
-        """Encoder outputs: flat condition (N, E) and per-action extras (candidates mode)."""
-        observation = prepare_observation(td, self.planes, self.action_mode, self.orientations)
+    def condition(self, observation):
+        """Encoder outputs: flat condition (N, E) and per-action inputs (candidates mode)."""
         fmap, flat = self.encoder(observation.planes)
-        extra = candidate_features(fmap, observation, self.container) if self.action_mode == "candidates" else None
+        extra = candidate_inputs(fmap, observation, self.container) if self.action_mode == "candidates" else None
         return flat, extra
+
+    def noise_draws(self, sampler: str, steps: int) -> int:
+        """Gaussian draws of one chain: x_T and one per noisy reverse step."""
+        return 1 + sum(1 for step in self._chain_plan(sampler, steps) if step[-1] > 0)
 
     def chain(
         self,
-        td: TensorDictBase,
-        sampler: str | None = None,
-        steps: int | None = None,
-        noise: bool = True,
+        condition: tuple[torch.Tensor, torch.Tensor | None],
+        sampler: str,
+        steps: int,
+        noise: bool | torch.Tensor = True,
         q_values: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
-        condition: tuple | None = None,
     ) -> torch.Tensor:
         """Run the reverse chain; returns x_0 (N, A). Differentiable (no torch.no_grad here).
-        ``condition``: the output of :meth:`condition` when already computed."""
-        sampler = sampler or self.sampler
-        flat, extra = self.condition(td) if condition is None else condition
+        ``noise``: False (noise-free from x_T = 0), True (fresh Gaussian draws) or the draws
+        themselves, (N, :meth:`noise_draws`, A)."""
+        flat, extra = condition
         n, device = flat.shape[0], flat.device
-        plan = self._chain_plan(sampler, steps or self.sample_steps)
+        plan = self._chain_plan(sampler, steps)
         prepared = self.denoiser.prepare(flat, torch.tensor([p[0] for p in plan], device=device), extra)
         shape = (n, self.num_actions)
-        x = torch.randn(shape, device=device, generator=generator) if noise else torch.zeros(shape, device=device)
+        draws = iter(noise.unbind(1)) if isinstance(noise, torch.Tensor) else None
+
+        def gaussian() -> torch.Tensor:
+            return next(draws) if draws is not None else torch.randn(shape, device=device, generator=generator)
+
+        noisy = draws is not None or bool(noise)
+        x = gaussian() if noisy else torch.zeros(shape, device=device)
         guidance = self.guidance_scale if q_values is not None else 0.0
         clip = self.clip
         for index, (t, inv_sqrt_a, sqrt_1ma, k_x0, k_x, k_eps, sigma) in enumerate(plan):
@@ -274,16 +293,15 @@ class DiffusionActor(DiscretePolicy):
                 x0 = torch.sub(x, epsilon, alpha=sqrt_1ma).mul(inv_sqrt_a)
             if sampler == "ddpm":
                 # posterior mean k_x0 * x0 + k_x * x, variance sigma^2 (the paper's eq. 4)
-                mean = torch.add(x0 * k_x0, x, alpha=k_x)
+                x = torch.add(x0 * k_x0, x, alpha=k_x)
                 if guidance:
-                    mean = mean + (guidance * sigma**2) * q_values
-                x = mean
+                    x = x + (guidance * sigma**2) * q_values
             else:
                 # DDIM: x_prev = sqrt(a_prev) x0 + k_eps * epsilon(x0), epsilon re-derived from x0
                 epsilon = torch.sub(x, x0, alpha=1.0 / inv_sqrt_a).mul(1.0 / sqrt_1ma)
                 x = torch.add(x0 * k_x0, epsilon, alpha=k_eps)
-            if noise and sigma > 0:
-                x = x + sigma * torch.randn(shape, device=device, generator=generator)
+            if noisy and sigma > 0:
+                x = x + sigma * gaussian()
         return x
 
     def _chain_plan(self, sampler: str, steps: int) -> list[tuple]:
@@ -310,13 +328,10 @@ class DiffusionActor(DiscretePolicy):
             cache[key] = plan
         return cache[key]
 
-    def features(self, td: TensorDictBase) -> torch.Tensor:
-        return self.condition(td)[0]
-
     def denoising_loss(self, td: TensorDictBase, x0: torch.Tensor) -> torch.Tensor:
         """The DDPM loss for targets ``x0`` (N, A) at random steps (on x_0 or on the noise,
-        following ``prediction``)."""
-        flat, extra = self.condition(td)
+        following ``prediction``), for a flat tensordict."""
+        flat, extra = self.condition(self.observe(td))
         t = torch.randint(0, self.schedule.steps, (x0.shape[0],), device=x0.device)
         noise = torch.randn_like(x0)
         output = self.denoiser.predict(self.schedule.add_noise(x0, t, noise), flat, t, extra)
@@ -324,37 +339,51 @@ class DiffusionActor(DiscretePolicy):
             return F.mse_loss(torch.tanh(output / self.clip) * self.clip, x0)
         return F.mse_loss(output, noise)
 
-    def logits_and_features(self, td: TensorDictBase, sampler: str | None = None, steps: int | None = None,
-                            noise: bool = True, q_values: torch.Tensor | None = None):
-        """Masked logits of the policy (by default the training chain, with gradients) and the
-        flat state embedding they were conditioned on."""
-        condition = self.condition(td)
-        x0 = self.chain(td, sampler or self.train_sampler, steps or self.train_steps, noise, q_values,
-                        condition=condition)
-        return self.apply_mask(x0 * self.logit_scale, td, condition[0]), condition[0]
+    def chain_noise(self, td: TensorDictBase, n: int, device) -> bool | torch.Tensor:
+        """The acting chain's noise: the stored draws (``record_noise``), fresh draws when
+        sampling (recorded ones with ``record_noise``), or none (noise-free chain)."""
+        stored = td.get("chain_noise", None) if self.record_noise else None
+        if stored is not None:
+            return stored
+        if not is_random():
+            return False
+        if not self.record_noise:
+            return True
+        return torch.randn(n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions, device=device)
 
-    def forward(self, td: TensorDictBase) -> TensorDictBase:
-        deterministic = is_deterministic()
+    def compute(self, td: TensorDictBase, train: bool = False) -> dict[str, torch.Tensor]:
+        observation = self.observe(td)
+        condition = self.condition(observation)
+        flat = condition[0]
+        if train:
+            raw = self.chain(condition, self.train_sampler, self.train_steps) * self.logit_scale
+            return self.finish(td, observation, raw, flat)
+        noise = self.chain_noise(td, flat.shape[0], flat.device)
         q_values = None
         if self.critic is not None and (self.guidance_scale or self.best_of > 1):
             q_values = self.critic_values(td)
-        chains = self.best_of if self.critic is not None else 1
-        if chains == 1:
-            return self.act(td, self.logits(td, self.sampler, self.sample_steps, not deterministic, q_values))
-        n = td.shape[0]
-        expanded = td.select(*self.in_keys).unsqueeze(1).expand(n, chains).reshape(-1)
-        q_repeated = q_values.repeat_interleave(chains, 0)
-        logits = self.logits(expanded, self.sampler, self.sample_steps, True, q_repeated)
-        action = logits.argmax(-1) if deterministic else torch.distributions.Categorical(logits=logits).sample()
-        best = q_repeated.gather(1, action.unsqueeze(1)).view(n, chains).argmax(1)
-        rows = torch.arange(n, device=best.device) * chains + best
-        return self.act_with(td, logits[rows], action[rows])
+        if self.best_of == 1 or self.critic is None:
+            raw = self.chain(condition, self.sampler, self.sample_steps, noise, q_values) * self.logit_scale
+        else:
+            raw = self.best_chain(td, condition, q_values)
+        out = self.finish(td, observation, raw, flat)
+        if isinstance(noise, torch.Tensor):
+            out["chain_noise"] = noise
+        return out
 
-    def act_with(self, td: TensorDictBase, logits: torch.Tensor, action: torch.Tensor) -> TensorDictBase:
-        td.set("action", action)
-        td.set("logits", logits)
-        td.set("action_log_prob", torch.log_softmax(logits, -1).gather(1, action.unsqueeze(1)).squeeze(1))
-        return td
+    def best_chain(self, td: TensorDictBase, condition, q_values: torch.Tensor) -> torch.Tensor:
+        """Best-of-n: the logits of the chain whose best feasible action has the highest Q."""
+        chains = self.best_of
+        flat, extra = condition
+        n = flat.shape[0]
+        repeated = (flat.repeat_interleave(chains, 0), None if extra is None else extra.repeat_interleave(chains, 0))
+        q_repeated = q_values.repeat_interleave(chains, 0)
+        # every chain of best-of-n is noisy: n noise-free chains would be identical
+        logits = self.chain(repeated, self.sampler, self.sample_steps, True, q_repeated) * self.logit_scale
+        mask = td["action_mask"].repeat_interleave(chains, 0)
+        best_action = logits.masked_fill(~mask, -torch.inf).argmax(-1, keepdim=True)
+        best = q_repeated.gather(1, best_action).view(n, chains).argmax(1)
+        return logits[torch.arange(n, device=best.device) * chains + best]
 
     def critic_values(self, td: TensorDictBase) -> torch.Tensor:
         """Twin-min Q(s, .) of the attached critic, standardised over the feasible actions."""

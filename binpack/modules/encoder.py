@@ -1,9 +1,13 @@
-"""The CNN state encoder over the paper's L x W planes, and per-action features.
+"""The CNN state encoder over the paper's L x W planes, and what the networks read of a state.
 
-Input: ``state`` (N, C, L, W), the height map / H and the item sizes broadcast (the env's
-``state`` key), optionally followed by placement planes (the feasibility mask and more, per
-orientation: :mod:`binpack.modules.features`). Output: a feature map (N, channels[-1], L, W)
-and a flat embedding (N, embedding).
+The networks read compact keys of the env's tensordict: ``height_map`` (..., L, W),
+``items`` (..., lookahead, 3), ``action_mask`` (..., A) and in ``candidates`` mode
+``candidates`` (..., K, 6). From them :func:`state_planes` builds the paper's state planes
+(height map / H, then l / L, w / W, h / H of each item broadcast: the env's ``state`` key), so a
+replay buffer stores small integers, not float planes. :class:`StateEncoder` maps the planes
+(optionally followed by placement planes, :mod:`binpack.modules.features`) to a feature map
+(N, channels[-1], L, W) and a flat embedding (N, embedding).
+Every network here is a :class:`~binpack.batched.PackingModule` (any leading batch shape).
 
 Example:
     >>> import torch
@@ -18,6 +22,7 @@ from __future__ import annotations
 from typing import NamedTuple, Sequence
 
 import torch
+from tensordict import TensorDictBase
 from torch import nn
 
 
@@ -52,44 +57,48 @@ class StateEncoder(nn.Module):
         return fmap, self.flat(fmap)
 
 
+def state_planes(height_map: torch.Tensor, items: torch.Tensor, container: Sequence[int]) -> torch.Tensor:
+    """The paper's planes (N, 1 + 3 * lookahead, L, W) from ``height_map`` (N, L, W) and
+    ``items`` (N, lookahead, 3): the env's ``state`` key, rebuilt from integers."""
+    n, L, W = height_map.shape
+    scale = torch.tensor(container, dtype=torch.float32, device=height_map.device)
+    sizes = (items.float() / scale).reshape(n, -1, 1, 1).expand(-1, -1, L, W)
+    return torch.cat([height_map.float().unsqueeze(1) / float(container[2]), sizes], 1)
+
+
 class Observation(NamedTuple):
-    """What the networks read of a tensordict: the encoder planes (N, C, L, W), and in
-    candidates mode the candidates (N, K, 6) with their placement-plane values (N, K, k)."""
+    """What the networks read of a (flat) tensordict: the encoder planes (N, C, L, W), and in
+    candidates mode the candidates (N, K, 6) with their placement features (N, K, F)."""
 
     planes: torch.Tensor
     candidates: torch.Tensor | None = None
-    candidate_planes: torch.Tensor | None = None
+    candidate_features: torch.Tensor | None = None
 
 
-def prepare_observation(td, planes: nn.Module | None, action_mode: str, orientations: int) -> Observation:
-    """The env ``state`` followed by the placement planes (:mod:`binpack.modules.features`);
-    in candidates mode also each candidate's own values of those planes."""
-    values = planes(td) if planes is not None else None
-    inputs = td["state"] if values is None else torch.cat([td["state"], values], 1)
+def observation_in_keys(action_mode: str, needs_mask: bool = True) -> list[str]:
+    keys = ["height_map", "items"] + (["action_mask"] if needs_mask else [])
+    return keys + (["candidates"] if action_mode == "candidates" else [])
+
+
+def prepare_observation(td: TensorDictBase, container, planes: nn.Module | None, action_mode: str) -> Observation:
+    """The state planes followed by the placement planes (:mod:`binpack.modules.features`);
+    in candidates mode also the candidates and their placement features."""
+    from binpack.modules.features import candidate_placement_features
+
+    height_map = td["height_map"].long()
+    items = td["items"].long()
+    inputs = state_planes(height_map, items, container)
+    if planes is not None:
+        inputs = torch.cat([inputs, planes(height_map, items[:, 0], td.get("action_mask", None))], 1)
     if action_mode != "candidates":
         return Observation(inputs)
-    extra = None if values is None else candidate_plane_values(values, td["candidates"], td["item"], orientations)
-    return Observation(inputs, td["candidates"], extra)
+    candidates = td["candidates"].long()
+    return Observation(inputs, candidates, candidate_placement_features(height_map, candidates, container))
 
 
-def candidate_plane_values(values: torch.Tensor, candidates: torch.Tensor, item: torch.Tensor, orientations: int):
-    """Per candidate, the value of each plane kind at its own (orientation, x, y): (N, K, k)."""
-    from binpack.envs.geometry import oriented_sizes
-
-    n, channels, L, W = values.shape
-    kinds = channels // orientations
-    sizes = oriented_sizes(item.long(), orientations)  # (N, O, 3)
-    same = (candidates[..., None, 3:6] == sizes[:, None]).all(-1)  # (N, K, O)
-    orientation = same.int().argmax(-1)
-    cell = candidates[..., 0].clamp(0, L - 1) * W + candidates[..., 1].clamp(0, W - 1)
-    kind = torch.arange(kinds, device=values.device).view(1, 1, kinds)
-    index = ((kind * orientations + orientation.unsqueeze(-1)) * (L * W) + cell.unsqueeze(-1)).view(n, -1)
-    return values.reshape(n, -1).gather(1, index).view(n, -1, kinds) * same.any(-1, keepdim=True)
-
-
-def candidate_features(fmap: torch.Tensor, observation: Observation, container: Sequence[int]) -> torch.Tensor:
+def candidate_inputs(fmap: torch.Tensor, observation: Observation, container: Sequence[int]) -> torch.Tensor:
     """Per candidate: the feature map at its (x, y), its normalised (x, y, z, lx, ly, lz) and
-    its placement-plane values: ``fmap`` (N, C, L, W) -> (N, K, C + 6 + k)."""
+    its placement features: ``fmap`` (N, C, L, W) -> (N, K, C + 6 + F)."""
     candidates = observation.candidates
     n, channels, L, W = fmap.shape
     x = candidates[..., 0].clamp(0, L - 1)
@@ -97,7 +106,4 @@ def candidate_features(fmap: torch.Tensor, observation: Observation, container: 
     index = (x * W + y).unsqueeze(1).expand(n, channels, -1)
     local = fmap.flatten(2).gather(2, index).transpose(1, 2)
     scale = torch.tensor([*container, *container], dtype=fmap.dtype, device=fmap.device)
-    parts = [local, candidates.to(fmap.dtype) / scale]
-    if observation.candidate_planes is not None:
-        parts.append(observation.candidate_planes.to(fmap.dtype))
-    return torch.cat(parts, -1)
+    return torch.cat([local, candidates.to(fmap.dtype) / scale, observation.candidate_features.to(fmap.dtype)], -1)

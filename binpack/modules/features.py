@@ -1,29 +1,32 @@
-"""Per-orientation placement feature planes for the encoders.
+"""Placement features for the networks: per-candidate features and per-orientation planes.
 
-Besides the paper's L x W x 4 state, the encoders can read, for every orientation o and cell
-(x, y), planes describing the placement (o, x, y) of the current item:
+:func:`candidate_placement_features` describes each placement candidate (x, y, z, lx, ly,
+lz) of the env's ``candidates`` key by ``CANDIDATE_FEATURES``:
 
-* ``mask``: feasible (the env's ``action_mask``);
-* ``height``: resting height z / H;
+* ``height``: resting height z / H; ``top``: (z + lz) / H;
+* ``support``: the fraction of the footprint resting on something at z;
 * ``contact``: the fraction of the box's bottom and side faces touching the floor, walls or
-  boxes (:func:`binpack.heuristics.grid.contact_area`);
+  boxes; ``contact_area``: the same faces counted (best fit's score,
+  :func:`binpack.heuristics.grid.contact_area`, at this placement), over L * W;
 * ``waste``: the volume left empty under the box, area * z - (sum of heights under it), over
   area * H.
 
-They are exact functions of ``height_map`` and ``item``, computed with the env's own kernels;
-the non-mask planes are zero where the placement is infeasible (grid mode) or out of the
-container (candidates mode, whose mask is per candidate, so there is no ``mask`` plane), and
-finite for the empty item (0, 0, 0) of an episode whose sequence has run out.
+Padding candidates (sizes 0) get zeros. The cost is one gather over each candidate's
+footprint and edges, not a pass over the whole grid, so replayed states are cheap to describe.
+
+:class:`PlacementPlanes` gives grid-mode encoders, for every orientation o and cell (x, y),
+planes describing the placement (o, x, y) of the current item: ``mask`` (the env's
+``action_mask``), ``height``, ``contact`` and ``waste`` as above, zero where infeasible.
 
 Example:
     >>> import torch
-    >>> from tensordict import TensorDict
+    >>> hmap = torch.zeros(1, 4, 4, dtype=torch.long)
+    >>> corner = torch.tensor([[[0, 0, 0, 2, 2, 2]]])  # a 2x2x2 box in the corner of a 4^3 bin
+    >>> [round(v, 3) for v in candidate_placement_features(hmap, corner, (4, 4, 4))[0, 0].tolist()]
+    [0.0, 0.5, 1.0, 0.6, 0.75, 0.0]
     >>> planes = PlacementPlanes((4, 4, 4), orientations=1, names=("mask", "height", "contact"))
-    >>> td = TensorDict({"height_map": torch.zeros(1, 4, 4, dtype=torch.long),
-    ...                  "item": torch.tensor([[2, 2, 2]]),
-    ...                  "action_mask": torch.ones(1, 16, dtype=torch.bool)}, batch_size=[1])
-    >>> planes(td).shape, round(float(planes(td)[0, 2, 0, 0]), 3)  # corner: floor 4 + walls 2*4 of 20 faces
-    (torch.Size([1, 3, 4, 4]), 0.6)
+    >>> planes(hmap, torch.tensor([[2, 2, 2]]), torch.ones(1, 16, dtype=torch.bool)).shape
+    torch.Size([1, 3, 4, 4])
 """
 
 from __future__ import annotations
@@ -31,68 +34,96 @@ from __future__ import annotations
 from typing import Sequence
 
 import torch
-from tensordict import TensorDictBase
 from torch import nn
+from torch.nn import functional as F
 
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
+from binpack.heuristics.base import Placements
+from binpack.heuristics.grid import contact_area, footprint_sum
 
+CANDIDATE_FEATURES = ("height", "top", "support", "contact", "contact_area", "waste")
 PLANES = ("mask", "height", "contact", "waste")
 
 
+def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Tensor, container: Sequence[int]):
+    """(N, K, len(CANDIDATE_FEATURES)) float features of ``candidates`` (N, K, 6) on
+    ``height_map`` (N, L, W)."""
+    n, L, W = height_map.shape
+    H = int(container[2])
+    height_map = height_map.long()
+    x, y, z, lx, ly, lz = candidates.long().unbind(-1)
+    k = candidates.shape[1]
+    side = max(int(candidates[..., 3:5].max()), 1) if candidates.numel() else 1
+    d = torch.arange(side, device=height_map.device)
+    rows = (x[..., None, None] + d.view(side, 1)).clamp(max=L - 1)
+    cols = (y[..., None, None] + d.view(1, side)).clamp(max=W - 1)
+    inside = (d.view(side, 1) < lx[..., None, None]) & (d.view(1, side) < ly[..., None, None])
+    cells = height_map.reshape(n, -1).gather(1, (rows * W + cols).reshape(n, -1)).view(n, k, side, side)
+    bottom = ((cells == z[..., None, None]) & inside).sum((-1, -2))
+    under = (cells * inside).sum((-1, -2))
+
+    padded = F.pad(height_map, (1, 1, 1, 1), value=H).reshape(n, -1)
+
+    def edge(row: torch.Tensor, col: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
+        """Overlap of [z, z + lz) with the neighbouring columns (padded indices) along an edge."""
+        index = (row * (W + 2) + col).clamp(0, (L + 2) * (W + 2) - 1)
+        column = padded.gather(1, index.reshape(n, -1)).view(n, k, side)
+        overlap = (column - z.unsqueeze(-1)).clamp(min=0).minimum(lz.unsqueeze(-1))
+        return (overlap * (d < length.unsqueeze(-1))).sum(-1)
+
+    along_y = (y.unsqueeze(-1) + 1 + d).clamp(max=W + 1)
+    along_x = (x.unsqueeze(-1) + 1 + d).clamp(max=L + 1)
+    sides = (
+        edge(x.unsqueeze(-1).expand(-1, -1, side), along_y, ly)
+        + edge((x + lx + 1).unsqueeze(-1).expand(-1, -1, side), along_y, ly)
+        + edge(along_x, y.unsqueeze(-1).expand(-1, -1, side), lx)
+        + edge(along_x, (y + ly + 1).unsqueeze(-1).expand(-1, -1, side), lx)
+    )
+    area = (lx * ly).clamp(min=1).float()
+    faces = (lx * ly + 2 * lz * (lx + ly)).clamp(min=1).float()
+    real = (lx > 0).float()
+    features = [
+        z.float() / H,
+        (z + lz).float() / H,
+        bottom.float() / area,
+        (bottom + sides).float() / faces,
+        (bottom + sides).float() / (L * W),
+        (area * z - under).float() / (area * H),
+    ]
+    return torch.stack(features, -1) * real.unsqueeze(-1)
+
+
 class PlacementPlanes(nn.Module):
-    """Feature planes (N, len(names) * O, L, W) of the current item's placements."""
+    """Feature planes (N, len(names) * O, L, W) of the current item's grid placements."""
 
     def __init__(
         self,
         container: Sequence[int],
         orientations: int,
         names: Sequence[str] = ("mask",),
-        grid_mask: bool = True,
         side_range: tuple[int, int] | None = None,
     ) -> None:
         super().__init__()
         unknown = set(names) - set(PLANES)
         if unknown:
             raise ValueError(f"unknown placement planes {sorted(unknown)}; expected some of {PLANES}")
-        if "mask" in names and not grid_mask:
-            raise ValueError("the 'mask' plane needs grid actions (in candidates mode the mask is per candidate)")
-        self.grid_mask = grid_mask
         self.container = tuple(int(v) for v in container)
         self.orientations = orientations
         self.names = tuple(names)
         self.channels = len(self.names) * orientations
         side_range = side_range or (1, max(self.container))
         self._kernel = FeasibilityKernel(self.container, orientations, "none", side_range=tuple(side_range))
-        self.cache_key = "placement_planes_" + "_".join(self.names)
 
-    @property
-    def in_keys(self) -> list[str]:
-        keys = ["action_mask"] if self.grid_mask else []
-        return keys + (["height_map", "item"] if set(self.names) - {"mask"} else [])
-
-    def forward(self, td: TensorDictBase) -> torch.Tensor:
-        """The planes of ``td``'s states, cached in ``td`` (networks reading the same states
-        share one computation)."""
-        cached = td.get(self.cache_key, None)
-        if cached is None:
-            cached = self.compute(td)
-            td.set(self.cache_key, cached)
-        return cached
-
-    def compute(self, td: TensorDictBase) -> torch.Tensor:
-        from binpack.heuristics.base import Placements
-        from binpack.heuristics.grid import contact_area, footprint_sum
-
+    def forward(self, height_map: torch.Tensor, item: torch.Tensor, action_mask: torch.Tensor) -> torch.Tensor:
         L, W, H = self.container
-        n = td.shape[0]
+        n = height_map.shape[0]
+        feasible = action_mask.view(n, self.orientations, L, W)
         planes = []
         placements = None
         if set(self.names) - {"mask"}:
-            height_map = td["height_map"].long()
-            sizes = oriented_sizes(td["item"].long(), self.orientations)
+            sizes = oriented_sizes(item.long(), self.orientations)
             z = self._kernel(height_map, sizes)[1].long()
             placements = Placements(height_map, sizes, z, z <= H, self.container)
-        feasible = td["action_mask"].view(n, self.orientations, L, W) if self.grid_mask else None
         for name in self.names:
             if name == "mask":
                 planes.append(feasible.float())
@@ -106,5 +137,5 @@ class PlacementPlanes(nn.Module):
                 area = placements.lx * placements.ly
                 waste = area * placements.z - footprint_sum(placements.height_map, placements)
                 value = waste.float() / (area * H).clamp(min=1)
-            planes.append(value * feasible if feasible is not None else value * (placements.z <= H))
+            planes.append(value * feasible)
         return torch.cat(planes, 1)

@@ -3,28 +3,33 @@
 :class:`PackingSACLoss` (a TorchRL ``LossModule``) returns
 
 * ``loss_qvalue``: twin critics against the soft target
-  ``r + gamma (1 - terminated) sum_a' pi(a'|s') (min Q_target(s', a') - alpha log pi(a'|s'))``,
-  the sum over feasible actions only (pi is 0 elsewhere);
+  ``r + gamma^k (1 - terminated) sum_a' pi(a'|s') (min Q_target(s', a') - alpha log pi(a'|s'))``,
+  the sum over feasible actions only (pi is 0 elsewhere); ``k`` is the transition's
+  ``steps_to_next_obs`` (n-step transitions, :func:`binpack.objectives.n_step_transitions`;
+  1 when absent) and ``r`` its discounted reward sum;
 * ``loss_actor``: ``sum_a pi(a|s) (alpha log pi(a|s) - min Q(s, a))``, the gradient going
-  through the actor's reverse chain (``actor.train_steps`` steps);
+  through the actor's training computation (for the diffusion actor its reverse chain,
+  ``train_steps`` steps);
 * ``loss_alpha``: automatic temperature, the target entropy ``target_entropy_ratio *
-  log(#feasible actions)`` per state;
+  log(#feasible actions)`` per state (states with a single feasible action carry no
+  information about the temperature and are left out);
 * ``loss_mask``: BCE of the feasibility-mask predictor against the true mask;
 * ``loss_denoise`` (weight ``denoise_weight``, 0 = off): the DDPM loss on replay actions,
   each encoded as a logit vector (+1 on the action, -1 elsewhere).
 
-Everything is finite for any mask, a state with one feasible action included: infeasible
-logits sit at a finite -1e9 and their log-probabilities are zeroed before any product.
-Target critics follow ``SoftUpdate``.
+Everything is finite for any mask, an all-False one included (such a row contributes
+nothing): infeasible logits sit at a finite -1e9 and their log-probabilities are zeroed before
+any product. Any leading batch shape. Target critics follow ``SoftUpdate``.
 
 Example:
     >>> import torch
     >>> from tensordict import TensorDict
-    >>> from binpack.modules import DiffusionActor, TwinQCritic
-    >>> actor = DiffusionActor(4, (4, 4, 4), 1, steps=5, train_steps=2)
-    >>> loss = PackingSACLoss(actor, TwinQCritic(4, (4, 4, 4), 1))
+    >>> from binpack.modules import CategoricalLogits, TwinQCritic, make_actor
+    >>> shape = dict(container=(4, 4, 4), orientations=1, channels=(8,), embedding=16)
+    >>> loss = PackingSACLoss(make_actor(CategoricalLogits(**shape)), TwinQCritic(**shape))
     >>> mask = torch.zeros(3, 16, dtype=torch.bool); mask[:, 0] = True
-    >>> obs = {"state": torch.rand(3, 4, 4, 4), "action_mask": mask}
+    >>> obs = {"height_map": torch.zeros(3, 4, 4, dtype=torch.long), "items": torch.ones(3, 1, 3, dtype=torch.long),
+    ...        "action_mask": mask}
     >>> batch = TensorDict({**obs, "action": torch.zeros(3, dtype=torch.long),
     ...     "next": {**obs, "reward": torch.ones(3, 1), "terminated": torch.zeros(3, 1, dtype=torch.bool)}},
     ...     batch_size=[3])
@@ -44,10 +49,12 @@ from torch import nn
 from torch.nn import functional as F
 from torchrl.objectives import LossModule
 
+from binpack.modules.policy import logits_module_of
+
 
 class PackingSACLoss(LossModule):
-    """See the module docstring. ``actor``: a :class:`~binpack.modules.DiscretePolicy`;
-    ``critic``: a :class:`~binpack.modules.TwinQCritic`."""
+    """See the module docstring. ``actor``: a binpack actor (:func:`~binpack.modules.make_actor`
+    of a logits module) or the logits module; ``critic``: a :class:`~binpack.modules.TwinQCritic`."""
 
     qvalue_network: nn.Module
     qvalue_network_params: TensorDictParams
@@ -66,12 +73,12 @@ class PackingSACLoss(LossModule):
         max_alpha: float = 10.0,
     ) -> None:
         super().__init__()
-        self.actor = actor
+        self.actor = logits_module_of(actor)
         self.convert_to_functional(critic, "qvalue_network", create_target_params=True)
         self.gamma = gamma
         self.target_entropy_ratio = target_entropy_ratio
-        self.mask_weight = mask_weight if getattr(actor, "mask_predictor", None) is not None else 0.0
-        self.denoise_weight = denoise_weight if hasattr(actor, "denoising_loss") else 0.0
+        self.mask_weight = mask_weight if self.actor.mask_predictor is not None else 0.0
+        self.denoise_weight = denoise_weight if hasattr(self.actor, "denoising_loss") else 0.0
         self.log_alpha = nn.Parameter(torch.tensor(math.log(alpha_init)))
         self.log_alpha_bounds = (math.log(min_alpha), math.log(max_alpha))
 
@@ -80,16 +87,17 @@ class PackingSACLoss(LossModule):
         return self.log_alpha.detach().clamp(*self.log_alpha_bounds).exp()
 
     def _observation(self, td: TensorDictBase) -> TensorDictBase:
-        return td.select(*self.actor.in_keys)
+        return td.select(*self.actor.in_keys, strict=False)
 
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        tensordict = tensordict.reshape(-1)
         observation = self._observation(tensordict)
         following = self._observation(tensordict["next"])
         mask = observation["action_mask"]
         alpha = self.alpha
 
         with torch.no_grad():
-            next_log_p = torch.log_softmax(self.actor.logits(following), -1)
+            next_log_p = torch.log_softmax(self.actor.compute(following, train=True)["logits"], -1)
             next_mask = following["action_mask"]
             next_log_p = next_log_p.masked_fill(~next_mask, 0.0)
             with self.target_qvalue_network_params.to_module(self.qvalue_network):
@@ -97,23 +105,28 @@ class PackingSACLoss(LossModule):
             next_value = (next_log_p.exp() * next_mask * (next_q - alpha * next_log_p)).sum(-1)
             reward = tensordict["next", "reward"].view(-1)
             ongoing = ~tensordict["next", "terminated"].view(-1)
+            steps = tensordict.get("steps_to_next_obs", None)
+            discount = self.gamma if steps is None else self.gamma ** steps.view(-1).float()
             # where, not a product: a terminal state's value must not leak (0 * nan is nan)
-            target = reward + self.gamma * torch.where(ongoing, next_value, 0.0)
+            target = reward + torch.where(ongoing, discount * next_value, 0.0)
 
         q = self.qvalue_network.q_values(observation)
         action = tensordict["action"].view(-1, 1, 1).expand(-1, q.shape[1], 1)
         q_taken = q.gather(2, action).squeeze(2)
         loss_qvalue = 0.5 * (q_taken - target.unsqueeze(1)).pow(2).sum(1).mean()
 
-        logits, features = self.actor.logits_and_features(observation)
-        log_p = torch.log_softmax(logits, -1).masked_fill(~mask, 0.0)
+        outputs = self.actor.compute(observation, train=True)
+        log_p = torch.log_softmax(outputs["logits"], -1).masked_fill(~mask, 0.0)
         p = log_p.exp() * mask
         q_min = q.detach().min(1).values.masked_fill(~mask, 0.0)
         loss_actor = (p * (alpha * log_p - q_min)).sum(-1).mean()
         entropy = -(p * log_p).sum(-1)
-        target_entropy = self.target_entropy_ratio * mask.sum(-1).float().log()
+        feasible = mask.sum(-1)
+        informative = feasible > 1
+        target_entropy = self.target_entropy_ratio * feasible.clamp(min=1).float().log()
         log_alpha = self.log_alpha.clamp(*self.log_alpha_bounds)
-        loss_alpha = -(log_alpha * (target_entropy - entropy).detach()).mean()
+        gap = torch.where(informative, target_entropy - entropy, 0.0).detach()
+        loss_alpha = -(log_alpha * gap).sum() / informative.sum().clamp(min=1)
 
         out = {
             "loss_qvalue": loss_qvalue,
@@ -125,8 +138,9 @@ class PackingSACLoss(LossModule):
             "target_value": target.mean(),
         }
         if self.mask_weight:
-            feasibility = self.actor.mask_predictor(features)
-            out["loss_mask"] = self.mask_weight * F.binary_cross_entropy_with_logits(feasibility, mask.float())
+            out["loss_mask"] = self.mask_weight * F.binary_cross_entropy_with_logits(
+                outputs["feasibility_logits"], mask.float()
+            )
         if self.denoise_weight:
             x0 = torch.full(mask.shape, -1.0, device=mask.device)
             x0.scatter_(1, tensordict["action"].view(-1, 1), 1.0)

@@ -4,7 +4,9 @@ channels: [32, 64, 64]      # encoder conv widths (3x3)
 embedding: 256              # flat state embedding
 hidden: 128                 # denoiser / head width
 critic_hidden: 128
-planes: [mask]             # per-orientation placement planes for the encoders: mask, height, contact, waste
+planes: [mask]              # grid mode: per-orientation placement planes for the encoders (mask, height,
+                            # contact, waste); candidates carry their own features: set []
+prior_scale: 0.0            # candidates mode: + prior_scale * contact fraction (best fit's score) on the logits
 mask_predictor: true        # the paper's feasibility-mask MLP (BCE against the true mask)
 mask_mode: "true"           # true | predicted | both
 diffusion:

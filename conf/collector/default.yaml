@@ -1,8 +1,9 @@
-# TorchRL collection: `workers` processes (MultiSyncCollector when > 1), each stepping
-# `envs_per_worker` bins in one batched env.
+# TorchRL collection: `workers` collectors (one process each when > 1: MultiSyncCollector), each
+# stepping one batched PackingEnv of `envs` bins for `steps` steps per batch, so a batch holds
+# workers * envs * steps frames. backend: local | ray (TorchRL's RayCollector; `distributed` extra).
+backend: local
 workers: 1
-envs_per_worker: 16
-frames_per_batch: 256
+envs: 16
+steps: 16
 total_frames: 100000        # the paper: 1,000 epochs of at most 100 steps
-init_random_frames: 2000    # warm-up frames before the first update (mask-aware)
-warmup_policy: random       # random | a heuristic name (e.g. best_fit) acting during the warm-up
+init_frames: 2000           # transitions stored before the first SAC update

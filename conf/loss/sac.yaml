@@ -1,5 +1,7 @@
 # Discrete SAC with twin-min critics over feasible actions (binpack.objectives.PackingSACLoss).
+name: sac
 gamma: 0.99                 # the paper's Table II
+n_steps: 1                  # the targets' horizon (binpack.objectives.n_step_transitions)
 alpha_init: 0.1
 target_entropy_ratio: 0.3   # target entropy = ratio * log(#feasible actions)
 mask_weight: 1.0            # BCE of the mask predictor

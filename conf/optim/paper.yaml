@@ -3,5 +3,5 @@ actor_lr: 1.0e-4
 critic_lr: 5.0e-4
 alpha_lr: 3.0e-4
 batch_size: 64
-updates_per_batch: 16       # gradient updates per collected batch
+replay_ratio: 4.0           # sampled transitions per collected frame (SAC): 16 updates of 64 per 256 frames
 grad_clip: 10.0

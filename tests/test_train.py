@@ -1,0 +1,152 @@
+"""The training app: runs that checkpoint, resume, refuse changed settings, and learn."""
+
+import json
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+import torch
+
+from binpack.checkpoint import load_checkpoint
+from binpack.envs import PackingEnv
+
+ROOT = Path(__file__).resolve().parents[1]
+TINY = [
+    "agent.channels=[8]", "agent.embedding=32", "agent.hidden=32", "agent.critic_hidden=32",
+    "collector.envs=4", "collector.steps=16", "collector.init_frames=64", "optim.replay_ratio=2",
+    "validation.every_frames=128", "validation.num_sequences=4", "logger.wandb=false", "checkpoint.every_updates=4",
+    "progress_bar=false", "threads=1",
+]
+DIFFUSION = ["agent.diffusion.steps=10", "agent.diffusion.train_steps=2"]
+ZHAO = ["env=cut1", "env.orientations=2", "env.support=zhao"]
+
+
+def train(run_dir, *overrides, timeout=300):
+    return subprocess.run(
+        [sys.executable, "-m", "binpack.train", f"hydra.run.dir={run_dir}", *TINY, *overrides],
+        capture_output=True, text=True, cwd=ROOT, timeout=timeout,
+    )
+
+
+@pytest.mark.slow
+def test_tiny_training_run_writes_a_checkpoint_that_round_trips_and_resumes(tmp_path):
+    run = tmp_path / "run"
+    result = train(run, *ZHAO, *DIFFUSION, "collector.total_frames=256")
+    assert result.returncode == 0, result.stderr[-3000:]
+    for name in ("checkpoint.pt", "best.pt", "final.pt", "progress.json"):
+        assert (run / name).exists(), name
+    assert "validation utilisation" in (run / "train.log").read_text()  # progress goes through logging
+    first = json.loads((run / "progress.json").read_text())
+    assert first["frames"] >= 256
+    evaluation = subprocess.run(
+        [sys.executable, "-m", "binpack.evaluate", f"policy={run / 'final.pt'}", "env=cut1", "eval.num_sequences=5",
+         "eval.latency_decisions=5", "eval.progress=false", f"eval.out={tmp_path / 'eval'}"],
+        capture_output=True, text=True, cwd=ROOT, timeout=300,
+    )
+    assert evaluation.returncode == 0, evaluation.stderr[-3000:]
+    summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
+    assert summary["num_sequences"] == 5
+    # the preset says 6 orientations and `com`: the checkpoint's own settings win unless set explicitly
+    assert (summary["env"]["orientations"], summary["env"]["support"]) == (2, "zhao")
+    resumed = train(run, *ZHAO, *DIFFUSION, "collector.total_frames=512")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resuming from" in (run / "train.log").read_text()
+    second = json.loads((run / "progress.json").read_text())
+    assert second["frames"] >= 512
+    assert second["wall_s"] > first["wall_s"]  # wall time accumulates over the resume
+    steps = [int(line.split(",")[0]) for line in (run / "logs" / "csv" / "scalars" / "updates.csv").read_text().split()]
+    assert steps == sorted(set(steps)), "a resumed run logs each step once"
+
+
+@pytest.mark.slow
+def test_a_resume_with_other_env_settings_is_refused(tmp_path):
+    run = tmp_path / "run"
+    assert train(run, *ZHAO, "agent=categorical", "collector.total_frames=64").returncode == 0
+    refused = train(run, "env=cut1", "env.orientations=2", "env.support=com", "agent=categorical",
+                    "collector.total_frames=128")
+    assert refused.returncode == 2
+    assert "env.support='zhao'" in refused.stderr and "Traceback" not in refused.stderr
+
+
+@pytest.mark.slow
+def test_a_run_killed_after_its_last_frame_completes_on_rerun(tmp_path):
+    """The final validation was interrupted: only checkpoint.pt (at the last frame) is left."""
+    run = tmp_path / "run"
+    assert train(run, *ZHAO, "agent=categorical", "collector.total_frames=128").returncode == 0
+    for name in ("best.pt", "final.pt", "progress.json"):
+        (run / name).unlink()
+    (run / ".checkpoint.pt.killed").write_bytes(b"half a checkpoint")
+    rerun = train(run, *ZHAO, "agent=categorical", "collector.total_frames=128")
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    for name in ("best.pt", "final.pt", "progress.json"):
+        assert (run / name).exists(), name
+    assert not list(run.glob(".checkpoint.pt.*")), "temporary files of killed writes are removed"
+
+
+@pytest.mark.slow
+def test_a_killed_run_has_a_recent_checkpoint_and_resumes_deterministically(tmp_path):
+    """Checkpoints by wall time; a resume restores the RNG state, so two resumes of one
+    checkpoint train the same weights."""
+    run = tmp_path / "run"
+    slow = [*ZHAO, "agent=categorical", "collector.total_frames=100000", "checkpoint.every_updates=1000000",
+            "checkpoint.every_minutes=0.001", "validation.every_frames=1000000"]
+    with pytest.raises(subprocess.TimeoutExpired):
+        train(run, *slow, timeout=25)
+    frames = load_checkpoint(run / "checkpoint.pt")["progress"]["frames"]
+    assert 0 < frames < 100000
+    copies = []
+    for name in ("a", "b"):
+        copy = tmp_path / name
+        copy.mkdir()
+        (copy / "checkpoint.pt").write_bytes((run / "checkpoint.pt").read_bytes())
+        result = train(copy, *slow[:-3], "validation.every_frames=1000000", f"collector.total_frames={frames + 128}")
+        assert result.returncode == 0, result.stderr[-3000:]
+        copies.append(load_checkpoint(copy / "final.pt")["critic"])
+    assert all(torch.equal(copies[0][key], copies[1][key]) for key in copies[0])
+
+
+def test_unknown_config_key_fails_clearly(tmp_path):
+    result = train(tmp_path / "run", "optim.lr=1")
+    assert result.returncode != 0 and "Key 'lr' is not in struct" in result.stderr
+
+
+def small_problem(agent: str, loss: str):
+    """Eight 2x2x2 cubes in a 4x4x4 box fill it exactly; random play leaves gaps."""
+    from hydra import compose, initialize_config_dir
+
+    overrides = [
+        f"agent={agent}", f"loss={loss}", "env.container=[4,4,4]", "env.orientations=1", "env.support=full",
+        "env.dataset=cubes", "optim.actor_lr=1e-3", "optim.critic_lr=1e-3", "optim.replay_ratio=8",
+        "collector.envs=8", "collector.steps=8", "collector.total_frames=2560", "collector.init_frames=256",
+        "replay.size=5000", "logger.wandb=false", "logger.log_every=10", "progress_bar=false",
+        "validation.every_frames=1000000000", "validation.num_sequences=1", "validation.seed=0",
+        "agent.channels=[16,16]", "agent.embedding=64", "agent.hidden=64", "agent.critic_hidden=64",
+    ]
+    if loss == "ppo":
+        overrides += ["optim.batch_size=32", "loss.epochs=4", "loss.entropy_coeff=0.003", "collector.total_frames=4096"]
+    if agent == "diffusion":
+        overrides += ["agent.diffusion.steps=10", "agent.diffusion.train_steps=3", "agent.diffusion.sampler=ddim",
+                      "agent.diffusion.sample_steps=3"]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose(config_name="train", overrides=overrides)
+    cfg.env["items"] = [[[2, 2, 2]] * 8]
+    return cfg
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent,loss", [("diffusion", "sac"), ("categorical", "sac"), ("categorical", "ppo")])
+def test_training_beats_random_on_a_small_fixed_problem(agent, loss):
+    from binpack.train import train as run_training
+
+    cfg = small_problem(agent, loss)
+    with tempfile.TemporaryDirectory() as folder:
+        progress = run_training(cfg, Path(folder))
+    random_env = PackingEnv(batch_size=256, items=[[[2, 2, 2]] * 8], container=(4, 4, 4), orientations=1,
+                            support="full", seed=0)
+    td = random_env.reset()
+    while not td["done"].all():
+        td = random_env.step(random_env.rand_action(td))["next"]
+    random_utilization = td["utilization"].mean().item()
+    assert progress["final_validation"] > random_utilization + 0.2, (progress, random_utilization)
