@@ -4,8 +4,10 @@
   (6 orientations, ``com``, 600 grid actions), for DDPM with T = 100 (the paper) and DDIM with
   10 and 5 steps, plus the categorical actor; p50/p99 over ``--decisions`` decisions, measured
   through :func:`binpack.evaluate.decision_latency` (the harness' own code).
-* Training: env frames/s and gradient updates/s of the default ``binpack.train`` config on
-  all cores, for ``--frames`` frames.
+* Training: env frames/s, sampled transitions/s and gradient updates/s of ``binpack.train`` on
+  both cores (one process, ``threads=2``) for ``--frames`` frames after a warm-up, for the
+  tuned configuration (``+experiment=scale_diffusion``, replay ratio 1) and the Table II
+  defaults; validation is off during the measurement.
 
     python benchmarks/bench_agent.py --out benchmarks/results/agent.json
 """
@@ -22,8 +24,9 @@ from pathlib import Path
 import torch
 
 from binpack.envs import PackingEnv
-from binpack.evaluate import decision_latency, write_atomic
 from binpack.factory import agent_dims, build_agent
+from binpack.io import write_atomic
+from binpack.rollout import decision_latency
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,36 +59,55 @@ def latency(decisions: int) -> list[dict]:
     return rows
 
 
-def training(frames: int) -> dict:
+# (label, overrides, share of --frames): the Table II defaults run at about 150 frames/s
+TRAINING = [
+    ("scale_diffusion (tuned: candidates, 256 envs, batch 256, replay ratio 1)", ["+experiment=scale_diffusion"], 1.0),
+    ("scale_ppo categorical (PPO, 4 epochs over 8,192-frame batches)", ["+experiment=scale_ppo", "agent=categorical"],
+     0.5),
+    ("Table II defaults (grid, DDPM T=100, 16 envs, batch 64, replay ratio 4)", [], 0.05),
+]
+
+
+def training(frames: int) -> list[dict]:
     from hydra import compose, initialize_config_dir
 
     from binpack.train import train
 
-    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=[f"collector.total_frames={frames}", "logger.wandb=false",
-                                          f"validation.every_frames={10 * frames}", "validation.num_sequences=10"])
-    with tempfile.TemporaryDirectory() as folder:
-        start = time.perf_counter()
-        progress = train(cfg, Path(folder))
-        wall = time.perf_counter() - start
-    result = {
-        "frames": progress["frames"],
-        "updates": progress["updates"],
-        "wall_s": wall,
-        "frames_per_s": progress["frames"] / wall,
-        "updates_per_s": progress["updates"] / wall,
-        "threads": cfg.threads,
-        "config": "conf/train.yaml defaults (diffusion agent, RS, paper setting)",
-    }
-    print(f"training: {result['frames_per_s']:.0f} frames/s, {result['updates_per_s']:.1f} updates/s", flush=True)
-    return result
+    rows = []
+    for label, overrides, share in TRAINING:
+        with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+            cfg = compose("train", overrides=[*overrides, "env=rs", "logger.wandb=false", "progress_bar=false",
+                                              "threads=2", "validation.every_frames=1000000000",
+                                              "validation.num_sequences=10",
+                                              f"collector.total_frames={int(frames * share)}"])
+        with tempfile.TemporaryDirectory() as folder:
+            start = time.perf_counter()
+            progress = train(cfg, Path(folder))
+            wall = time.perf_counter() - start
+        row = {
+            "config": label,
+            "overrides": overrides,
+            "frames": progress["frames"],
+            "updates": progress["updates"],
+            "sampled": progress["sampled"],
+            "wall_s": wall,
+            "frames_per_s": progress["frames"] / wall,
+            "sampled_per_s": progress["sampled"] / wall,
+            "updates_per_s": progress["updates"] / wall,
+            "batch_size": cfg.optim.batch_size,
+            "threads": cfg.threads,
+        }
+        rows.append(row)
+        print(f"{label}: {row['frames_per_s']:.0f} frames/s, {row['sampled_per_s']:.0f} sampled/s, "
+              f"{row['updates_per_s']:.1f} updates/s", flush=True)
+    return rows
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "agent.json")
     parser.add_argument("--decisions", type=int, default=500)
-    parser.add_argument("--frames", type=int, default=6000)
+    parser.add_argument("--frames", type=int, default=200000)
     args = parser.parse_args()
     results = {"machine": platform.platform(), "latency": latency(args.decisions), "training": training(args.frames)}
     write_atomic(args.out, json.dumps(results, indent=2) + "\n")

@@ -25,7 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
 from binpack.envs import PackingEnv  # noqa: E402
-from binpack.evaluate import write_atomic  # noqa: E402
+from binpack.io import write_atomic  # noqa: E402
 from reference import ReferencePackingEnv  # noqa: E402
 
 

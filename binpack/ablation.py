@@ -15,7 +15,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from binpack.compare import env_preset
-from binpack.evaluate import env_kwargs, evaluate
+from binpack.config import env_kwargs
+from binpack.evaluate import evaluate, trained_env
 
 
 def diffusion_steps_ablation(
@@ -26,23 +27,18 @@ def diffusion_steps_ablation(
     guidance=(0.0,),
     num_sequences: int = 200,
     latency_decisions: int = 200,
-    env_overrides: dict | None = None,
 ) -> list[dict]:
-    """One row per (eta, steps, guidance): utilisation, #items and decision latency."""
-    from binpack.checkpoint import load_checkpoint
-
-    trained = load_checkpoint(checkpoint)
+    """One row per (eta, steps, guidance): utilisation, #items and decision latency, on the
+    dataset's test file in the env the checkpoint was trained in (:func:`binpack.evaluate.trained_env`)."""
     preset = env_preset(dataset)
-    preset.update({key: trained["env"][key] for key in ("orientations", "support", "action_mode", "num_candidates")
-                   if key in trained["env"]})
-    preset.update(env_overrides or {})
+    env_config = trained_env(env_kwargs(preset), str(checkpoint))
     rows = []
     for eta in etas:
         for count in steps:
             for scale in guidance:
                 options = {"sampler": "ddim", "sample_steps": int(count), "eta": float(eta),
                            "guidance_scale": float(scale)}
-                summary, _ = evaluate(str(checkpoint), env_kwargs(preset), preset["test_file"],
+                summary, _ = evaluate(str(checkpoint), env_config, preset["test_file"],
                                       num_sequences=num_sequences, latency_decisions=latency_decisions,
                                       policy_options=options, progress=False)
                 rows.append({

@@ -24,17 +24,15 @@ Example:
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
 import torch
 
+from binpack.config import SHAPE_KEYS  # env keywords a policy's networks depend on: a mismatch cannot be evaluated
+from binpack.io import write_atomic
 from binpack.modules.policy import logits_module_of
 
 FORMAT = "binpack-checkpoint/2"  # 2: actor weights are the logits module's; plain data only
-# env keywords a policy's networks depend on: a mismatch cannot be evaluated
-SHAPE_KEYS = ("container", "orientations", "action_mode", "num_candidates", "lookahead")
 # what every checkpoint holds (each a mapping)
 REQUIRED_ENTRIES = ("env", "agent", "actor", "critic")
 
@@ -62,17 +60,7 @@ def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None
         payload["progress"] = dict(progress)
     if rng is not None:
         payload["rng"] = rng
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    os.close(handle)
-    try:
-        torch.save(payload, temporary)
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
+    write_atomic(path, lambda temporary: torch.save(payload, temporary))
 
 
 def load_checkpoint(path) -> dict:
@@ -137,7 +125,8 @@ def policy_from_checkpoint(path, env, **overrides):
     if overrides:
         if agent.get("name") != "diffusion":
             raise CheckpointError(f"{path}: options {sorted(overrides)} apply to diffusion agents only")
-        unknown = set(overrides) - {"sampler", "sample_steps", "eta", "guidance_scale", "best_of", "steps"}
+        # the chain used to act; the schedule's T (``steps``) is the trained networks' own
+        unknown = set(overrides) - {"sampler", "sample_steps", "eta", "guidance_scale", "best_of"}
         if unknown:
             raise CheckpointError(f"unknown policy options {sorted(unknown)}")
         agent["diffusion"] = {**agent.get("diffusion", {}), **overrides}

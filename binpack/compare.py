@@ -19,7 +19,17 @@ import json
 import logging
 from pathlib import Path
 
-from binpack.evaluate import CONFIG_DIR, env_kwargs, evaluate, exit_on_bad_input, write_atomic, write_evaluation
+from binpack.config import env_kwargs
+from binpack.evaluate import (
+    CONFIG_DIR,
+    _check_overrides,
+    evaluate,
+    exit_on_bad_input,
+    resolve_path,
+    write_evaluation,
+)
+from binpack.heuristics import HEURISTICS
+from binpack.io import write_atomic
 from binpack.published import TABLE_III, ZHAO_2021
 
 NAMES = {"rs": "RS", "cut1": "CUT-1", "cut2": "CUT-2"}
@@ -61,9 +71,6 @@ def check_comparison(policies, datasets, eval_options: dict) -> None:
     """Raise ``ValueError`` naming the problem before anything is evaluated: an unknown
     dataset, policy or ``eval`` option, or no latency pass (the table reports p99)."""
     import inspect
-
-    from binpack.evaluate import resolve_path
-    from binpack.heuristics import HEURISTICS
 
     for name, values in (("policies", policies), ("datasets", datasets)):
         if isinstance(values, str) or not all(isinstance(v, str) for v in values) or not len(values):
@@ -130,8 +137,6 @@ def main() -> None:
     from omegaconf import DictConfig, OmegaConf
 
     import sys
-
-    from binpack.evaluate import _check_overrides
 
     with exit_on_bad_input("binpack.compare"):
         _check_overrides(sys.argv[1:], "compare")

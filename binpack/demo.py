@@ -12,7 +12,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from binpack.evaluate import REPO_ROOT, env_kwargs, evaluate, exit_on_bad_input, markdown_table, write_evaluation
+from binpack.config import env_kwargs
+from binpack.evaluate import REPO_ROOT, evaluate, exit_on_bad_input, markdown_table, write_evaluation
 
 DEMO_OVERRIDES = [
     "env=rs",

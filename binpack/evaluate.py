@@ -8,19 +8,19 @@ batched, with the policy's deterministic action, and writes to ``eval.out``:
 * ``summary.json``: ``policy``, ``env``, ``num_sequences``, ``utilization_mean``/``_std``,
   ``items_mean``, ``items_per_s`` (batched throughput), ``decision_ms_p50``/``_p99`` (single
   decisions at batch 1 on one CPU thread), ``wall_s``, and more;
-* ``placements.jsonl``: per sequence ``{"index", "items", "placements", "utilization"}``;
+* ``placements.jsonl``: per sequence ``{"index", "items", "placements", "utilization",
+  "num_items"}`` (read back by :mod:`binpack.placements`);
 * ``table.md``: the summary as a markdown table.
 
-Files are written to temporary names and renamed, the summary last, so an interrupted run
-leaves no half-written results.
+Files are written to temporary names and renamed (:func:`binpack.io.write_atomic`), the summary
+last, so an interrupted run leaves no half-written results. The episodes are played by
+:mod:`binpack.rollout`; the env keywords come from :mod:`binpack.config`.
 
 Library use (no Hydra):
-    >>> from binpack.envs import PackingEnv
-    >>> from binpack.heuristics import make_heuristic
-    >>> env = PackingEnv(batch_size=8, items="data/test/cut1.npz", orientations=2, support="zhao")
-    >>> records, wall = run_episodes(make_heuristic("dbl", env), env, num_sequences=8, progress=False)
-    >>> [r.index for r in records] == list(range(8))
-    True
+    >>> summary, records = evaluate("dbl", {"orientations": 2, "support": "zhao"}, "data/test/cut1.npz",
+    ...                             num_sequences=4, batch_size=4, latency_decisions=0, progress=False)
+    >>> summary["num_sequences"], [r.index for r in records], summary["decision_ms_p99"]
+    (4, [0, 1, 2, 3], None)
 """
 
 from __future__ import annotations
@@ -28,22 +28,22 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
-import math
 import os
 import platform
-import statistics
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
 
 import torch
-from tensordict import TensorDictBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from binpack.checkpoint import load_checkpoint, policy_from_checkpoint
+from binpack.config import TRAINED_KEYS, env_kwargs, plain
 from binpack.envs import PackingEnv
+from binpack.envs.items import require_int
+from binpack.heuristics import HEURISTICS, make_heuristic
+from binpack.io import write_atomic
+from binpack.rollout import EpisodeRecord, decision_latency, run_episodes, summarize
 
 log = logging.getLogger(__name__)  # under Hydra: the console and the run folder's evaluate.log
 REPO_ROOT = Path(__file__).resolve().parents[1]
@@ -56,30 +56,6 @@ REPO_ROOT = Path(__file__).resolve().parents[1]
 # (a ``pkg://binpack.conf`` search path would need binpack.conf importable in the tree too).
 RESOURCE_ROOT = REPO_ROOT / "binpack" if (REPO_ROOT / "binpack" / "conf").is_dir() else REPO_ROOT
 CONFIG_DIR = RESOURCE_ROOT / "conf"
-ENV_KEYS = (
-    "container", "orientations", "support", "support_params", "action_mode", "num_candidates",
-    "lookahead", "weights", "load_order", "reward_scale", "item_options",
-)
-
-
-@dataclass
-class EpisodeRecord:
-    """One played sequence."""
-
-    index: int
-    items: list
-    placements: list
-    utilization: float
-    num_items: int
-
-    def to_json(self) -> dict:
-        return {
-            "index": self.index,
-            "items": self.items,
-            "placements": self.placements,
-            "utilization": self.utilization,
-            "num_items": self.num_items,
-        }
 
 
 def resolve_path(path: str | os.PathLike) -> Path:
@@ -92,25 +68,11 @@ def resolve_path(path: str | os.PathLike) -> Path:
     return candidate if candidate.exists() else path
 
 
-def env_kwargs(env_cfg: Any) -> dict:
-    """PackingEnv keywords from an ``env`` config (a mapping with the ``conf/env`` keys)."""
-    cfg = dict(_plain(env_cfg))
-    kwargs = {key: cfg[key] for key in ENV_KEYS if key in cfg}
-    kwargs["container"] = tuple(kwargs.get("container", (10, 10, 10)))
-    if kwargs.get("support_params") is not None:
-        kwargs["support_params"] = dict(kwargs["support_params"])
-    kwargs["item_options"] = dict(kwargs.get("item_options") or {})
-    return kwargs
-
-
-TRAINED_ENV_KEYS = ("container", "orientations", "support", "support_params", "action_mode", "num_candidates",
-                    "lookahead", "weights", "load_order")
-
-
 def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozenset()) -> dict:
     """``env_config`` with the settings a checkpoint policy was trained in (orientations, support
     rule, action space, ...) in place of the preset's, except the keys in ``explicit`` (those the
-    user set on the command line). Other policies get ``env_config`` unchanged.
+    user set on the command line). The adopted keys are :data:`binpack.config.TRAINED_KEYS`.
+    Other policies get ``env_config`` unchanged.
 
     Example:
         >>> trained_env({"orientations": 6}, "dbl")
@@ -118,10 +80,8 @@ def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozens
     """
     if not str(policy_spec).endswith(".pt"):
         return env_config
-    from binpack.checkpoint import load_checkpoint
-
     trained = load_checkpoint(resolve_path(policy_spec))["env"]
-    adopted = {k: trained[k] for k in TRAINED_ENV_KEYS if k in trained and k not in explicit}
+    adopted = {k: trained[k] for k in TRAINED_KEYS if k in trained and k not in explicit}
     if "container" in adopted:
         adopted["container"] = tuple(adopted["container"])
     return {**env_config, **adopted}
@@ -140,144 +100,6 @@ def physics_options(physics: bool | dict | None) -> dict | None:
     if not hasattr(physics, "get"):
         raise ValueError(f"eval.physics must be true, false or a mapping of options, got {physics!r}")
     return dict(physics) if physics.get("enabled", False) else None
-
-
-def _plain(cfg: Any) -> Any:
-    try:
-        from omegaconf import OmegaConf
-
-        if OmegaConf.is_config(cfg):
-            return OmegaConf.to_container(cfg, resolve=True)
-    except ImportError:  # pragma: no cover - hydra is a dependency
-        pass
-    return cfg
-
-
-def run_episodes(
-    policy: Callable[[TensorDictBase], TensorDictBase],
-    env: PackingEnv,
-    num_sequences: int,
-    progress: bool = True,
-    first_sequence: int = 0,
-) -> tuple[list[EpisodeRecord], float]:
-    """Play sequences ``first_sequence .. + num_sequences`` once each with ``policy``.
-
-    The env's slots take the sequences in order as they free up; slots with nothing left to
-    play stay ended. Returns the records in sequence order and the wall time.
-    """
-    (batch,) = env.batch_size
-    stop = first_sequence + num_sequences
-    env.next_sequence_index = first_sequence
-    records: dict[int, EpisodeRecord] = {}
-    bar = _progress(num_sequences, progress)
-    start = time.perf_counter()
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        reset = torch.zeros(batch, 1, dtype=torch.bool)
-        reset[: min(batch, num_sequences)] = True
-        td = env.reset(_reset_td(env, reset))
-        live = reset.squeeze(1).clone()
-        while live.any():
-            td = policy(td)
-            td = env.step(td)["next"]
-            finished = live & td["done"].squeeze(1)
-            for slot in finished.nonzero().squeeze(1).tolist():
-                index = int(td["sequence_index"][slot])
-                records[index] = EpisodeRecord(
-                    index=index,
-                    items=env.current_sequence(slot),
-                    placements=env.placed_boxes(slot),
-                    utilization=float(td["utilization"][slot]),
-                    num_items=int(td["num_items"][slot]),
-                )
-                bar.update(1)
-            live &= ~finished
-            if finished.any():
-                left = max(0, stop - env.next_sequence_index)
-                restart = finished.nonzero().squeeze(1)[:left]
-                if len(restart):
-                    flags = torch.zeros(batch, 1, dtype=torch.bool)
-                    flags[restart] = True
-                    td.set("_reset", flags)
-                    td = env.reset(td)
-                    live[restart] = True
-                if bar.total:
-                    bar.set_postfix(utilization=f"{statistics.fmean(r.utilization for r in records.values()):.3f}")
-    bar.close()
-    wall = time.perf_counter() - start
-    return [records[i] for i in sorted(records)], wall
-
-
-def _reset_td(env: PackingEnv, flags: torch.Tensor):
-    """A partial reset of the slots in ``flags``; the others stay ended (nothing to play)."""
-    from tensordict import TensorDict
-
-    idle = ~flags
-    return TensorDict({"_reset": flags, "done": idle, "terminated": idle.clone()}, batch_size=env.batch_size)
-
-
-def _progress(total: int, enabled: bool):
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc="sequences", disable=not enabled, dynamic_ncols=True)
-
-
-def decision_latency(
-    policy: Callable[[TensorDictBase], TensorDictBase],
-    make_env: Callable[[], PackingEnv],
-    decisions: int = 200,
-) -> dict:
-    """Latency of single decisions (batch 1, one CPU thread): p50/p99/mean in ms (None for
-    ``decisions=0``, which measures nothing)."""
-    decisions = _require_int("latency_decisions", decisions, minimum=0)
-    if decisions == 0:
-        return {"decision_ms_p50": None, "decision_ms_p99": None, "decision_ms_mean": None, "decisions": 0}
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    env = make_env()
-    times = []
-    try:
-        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-            td = env.reset()
-            policy(td.clone())  # warm-up (lazy initialisation, caches)
-            while len(times) < decisions:
-                start = time.perf_counter()
-                td = policy(td)
-                times.append(time.perf_counter() - start)
-                td = env.step(td)["next"]
-                if td["done"].all():
-                    td = env.reset()
-    finally:
-        torch.set_num_threads(threads)
-    times_ms = sorted(1e3 * t for t in times)
-    return {
-        "decision_ms_p50": _quantile(times_ms, 0.50),
-        "decision_ms_p99": _quantile(times_ms, 0.99),
-        "decision_ms_mean": statistics.fmean(times_ms),
-        "decisions": len(times_ms),
-    }
-
-
-def _quantile(sorted_values: list[float], q: float) -> float:
-    position = q * (len(sorted_values) - 1)
-    low = math.floor(position)
-    high = min(low + 1, len(sorted_values) - 1)
-    return sorted_values[low] + (sorted_values[high] - sorted_values[low]) * (position - low)
-
-
-def summarize(records: list[EpisodeRecord], wall_s: float) -> dict:
-    utilization = [r.utilization for r in records]
-    items = [r.num_items for r in records]
-    return {
-        "num_sequences": len(records),
-        "utilization_mean": statistics.fmean(utilization),
-        "utilization_std": statistics.pstdev(utilization),
-        "utilization_min": min(utilization),
-        "utilization_max": max(utilization),
-        "items_mean": statistics.fmean(items),
-        "items_std": statistics.pstdev(items),
-        "items_per_s": sum(items) / wall_s if wall_s > 0 else float("nan"),
-        "episodes_wall_s": wall_s,
-    }
 
 
 def markdown_table(summary: dict) -> str:
@@ -299,26 +121,6 @@ def markdown_table(summary: dict) -> str:
 def _ms(value) -> str:
     """A latency in ms for a table (``n/a`` when it was not measured)."""
     return "n/a" if value is None else f"{value:.3f}"
-
-
-def _require_int(name: str, value, minimum: int) -> int:
-    from binpack.envs.items import require_int
-
-    return require_int(name, value, minimum=minimum)
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` through a temporary file in the same folder."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    try:
-        with os.fdopen(handle, "w") as stream:
-            stream.write(text)
-        os.chmod(temporary, 0o644)
-        os.replace(temporary, path)
-    finally:
-        if os.path.exists(temporary):
-            os.remove(temporary)
 
 
 @contextlib.contextmanager
@@ -349,8 +151,6 @@ def write_evaluation(out: Path, summary: dict, records: list[EpisodeRecord], ext
 
 def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
     """A heuristic by name, or a trained agent from a checkpoint path (``*.pt``)."""
-    from binpack.heuristics import HEURISTICS, make_heuristic
-
     if options is not None and not hasattr(options, "keys"):
         raise ValueError(f"policy_options must be a mapping, got {options!r}")
     options = dict(options or {})
@@ -358,8 +158,6 @@ def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
         return make_heuristic(spec, env, **options)
     path = resolve_path(spec)
     if path.suffix == ".pt" or path.exists():
-        from binpack.checkpoint import policy_from_checkpoint
-
         return policy_from_checkpoint(path, env, **options)
     raise ValueError(f"unknown policy {spec!r}: not a heuristic ({sorted(HEURISTICS)}) nor a checkpoint file")
 
@@ -379,9 +177,9 @@ def evaluate(
 
     Every option is checked before anything is played; ``latency_decisions=0`` skips the
     latency pass (the summary's latency entries are then None)."""
-    num_sequences = _require_int("num_sequences", num_sequences, minimum=1)
-    batch_size = _require_int("batch_size", batch_size, minimum=1)
-    latency_decisions = _require_int("latency_decisions", latency_decisions, minimum=0)
+    num_sequences = require_int("num_sequences", num_sequences, minimum=1)
+    batch_size = require_int("batch_size", batch_size, minimum=1)
+    latency_decisions = require_int("latency_decisions", latency_decisions, minimum=0)
     if not isinstance(progress, bool):
         raise ValueError(f"progress must be true or false, got {progress!r}")
     physics_check = _physics_check(physics)
@@ -436,7 +234,7 @@ def _physics_check(physics: dict | None):
     if "mode" in options and options["mode"] not in module.MODES:
         raise ValueError(f"eval.physics.mode must be one of {list(module.MODES)}, got {options['mode']!r}")
     if "workers" in options:
-        _require_int("eval.physics.workers", options["workers"], minimum=0)
+        require_int("eval.physics.workers", options["workers"], minimum=0)
     try:
         module._import_mujoco()
     except ImportError as error:
@@ -476,7 +274,7 @@ def _hydra_main() -> None:
                 raise ValueError(f"eval.out must name a folder, got {cfg.eval.out!r}")
             env_config = env_kwargs(cfg.env)
             adopted = trained_env(env_config, str(cfg.policy), explicit)
-            changed = {k: adopted[k] for k in TRAINED_ENV_KEYS if k in adopted and adopted[k] != env_config.get(k)}
+            changed = {k: adopted[k] for k in TRAINED_KEYS if k in adopted and adopted[k] != env_config.get(k)}
             if changed:
                 log.info("env settings of the checkpoint (override with env.KEY=...): %s", changed)
             summary, records = evaluate(
@@ -486,9 +284,9 @@ def _hydra_main() -> None:
                 num_sequences=cfg.eval.num_sequences,
                 batch_size=cfg.eval.batch_size,
                 latency_decisions=cfg.eval.latency_decisions,
-                policy_options=_plain(cfg.policy_options),
+                policy_options=plain(cfg.policy_options),
                 progress=cfg.eval.progress,
-                physics=physics_options(_plain(cfg.eval.physics)),
+                physics=physics_options(plain(cfg.eval.physics)),
             )
         out = Path(cfg.eval.out)
         with exit_on_bad_input("binpack.evaluate"):

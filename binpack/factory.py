@@ -10,7 +10,8 @@ Example:
     >>> cfg = OmegaConf.create({"env": {"items": "rs", "container": [10, 10, 10], "orientations": 2,
     ...     "support": "zhao", "action_mode": "grid"},
     ...     "agent": {"name": "categorical", "channels": [16], "embedding": 32, "hidden": 32,
-    ...               "critic_hidden": 32, "planes": ["mask"], "mask_predictor": False, "mask_mode": "true"}})
+    ...               "critic_hidden": 32, "planes": ["mask"], "mask_predictor": False, "mask_mode": "true"},
+    ...     "loss": {"name": "sac"}})
     >>> env = make_env(cfg, batch_size=2)
     >>> actor, critic = make_agent(cfg, env)
     >>> actor(env.reset())["action"].shape
@@ -20,13 +21,13 @@ Example:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 
+from binpack.config import env_kwargs
+from binpack.config import plain as _plain
 from binpack.envs import PackingEnv
-from binpack.evaluate import env_kwargs
 from binpack.modules import CategoricalLogits, DiffusionLogits, MaskPredictor, TwinQCritic, ValueNetwork, make_actor
 from binpack.modules.policy import num_actions
 from binpack.objectives import PackingSACLoss
@@ -37,20 +38,15 @@ LOSSES = ("sac", "ppo")
 STORED_KEYS = ("height_map", "items", "action_mask", "candidates")
 
 
-def _plain(cfg: Any) -> Any:
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(cfg, resolve=True) if OmegaConf.is_config(cfg) else cfg
-
-
 def make_env(cfg, batch_size: int, seed: int | None = None, items=None) -> PackingEnv:
-    """The packing env of ``cfg.env`` (training items unless ``items`` is given)."""
+    """The packing env of ``cfg.env`` (training items unless ``items`` is given) on ``cfg.device``.
+    Settings the config leaves out (the seed unless ``seed`` is given, the device) take
+    PackingEnv's defaults."""
     env_cfg = _plain(cfg.env)
+    options = {"items": env_cfg.get("items") if items is None else items, "seed": seed, "device": cfg.get("device")}
     return PackingEnv(
         batch_size=batch_size,
-        items=items if items is not None else env_cfg["items"],
-        seed=env_cfg.get("seed", 0) if seed is None else seed,
-        device=cfg.get("device", "cpu"),
+        **{key: value for key, value in options.items() if value is not None},
         **env_kwargs(env_cfg),
     )
 
@@ -88,11 +84,12 @@ def build_agent(agent_cfg: dict, dims: dict):
     else:
         logits = CategoricalLogits(**shape, **planes, **network, **actor_options)
     critic_network = dict(network, **({"hidden": agent_cfg["critic_hidden"]} if "critic_hidden" in agent_cfg else {}))
+    twin_options = {"shared_encoder": agent_cfg["shared_critic_encoder"]} if "shared_critic_encoder" in agent_cfg else {}
     kind = agent_cfg.get("critic", "twin_q")
     if kind not in CRITICS:
         raise ValueError(f"unknown critic {kind!r}; expected one of {CRITICS}")
     if kind == "twin_q":
-        critic = TwinQCritic(**shape, **planes, **critic_network)
+        critic = TwinQCritic(**shape, **planes, **critic_network, **twin_options)
         if name == "diffusion":
             logits.attach_critic(critic)
     else:
@@ -141,7 +138,9 @@ def make_advantage(cfg, critic):
     """TorchRL's ``GAE`` over the value network (``loss=ppo``)."""
     from torchrl.objectives.value import GAE
 
-    return GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic, average_gae=False)
+    # deactivate_vmap: the networks index by data-dependent sizes (vmap refuses .item())
+    return GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic, average_gae=False,
+               deactivate_vmap=True)
 
 
 def make_optimizers(cfg, loss) -> dict[str, torch.optim.Optimizer]:
@@ -187,7 +186,8 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
     if workers == 1:
         return Collector(make_env(cfg, envs, seed=env_seed), policy, **common)
     return MultiSyncCollector(
-        [env_factory(1000 * i) for i in range(workers)], policy, **common, cat_results="stack"
+        # cat_results=0: [workers * envs, T], worker-major rows (the layout of the Ray backend)
+        [env_factory(1000 * i) for i in range(workers)], policy, **common, cat_results=0
     )
 
 

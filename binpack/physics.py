@@ -45,6 +45,9 @@ Command line::
     python -m binpack.physics placements.jsonl --container 10 10 10 \\
         [--mode sequential|all] [--out summary.json] \\
         [--render-index i --render-out file.png]
+
+The file (``binpack.evaluate``'s ``placements.jsonl``) is read and checked by
+:func:`binpack.placements.read_placements`, item rotations and overlaps included.
 """
 
 from __future__ import annotations
@@ -61,17 +64,17 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from binpack.io import write_atomic
+from binpack.placements import PlacementsFileError, read_placements, validate_placements
+
 __all__ = [
     "PhysicsConfig",
     "PackingStability",
-    "PlacementFileError",
     "build_mjcf",
     "validate_packing",
     "simulate_packing",
-    "check_packing",
     "check_packings",
     "aggregate",
-    "load_placements_jsonl",
     "render_packing",
     "main",
 ]
@@ -192,10 +195,6 @@ def _num(v: float) -> float | None:
     return v if math.isfinite(v) else None
 
 
-class PlacementFileError(ValueError):
-    """A placements file or a packing is malformed."""
-
-
 # --------------------------------------------------------------------------- validation
 def validate_packing(
     container: Sequence[float],
@@ -206,57 +205,14 @@ def validate_packing(
 ) -> np.ndarray:
     """Check a packing and return it as a float ``(n, 6)`` array.
 
-    Raises ``ValueError`` naming the first problem: wrong shape, non-finite values,
-    non-positive sizes, a box outside the container, two overlapping boxes, or (when
-    ``items`` is given) oriented sizes that are not a permutation of the item sizes.
+    The check is :func:`binpack.placements.validate_placements` (the one shared with the
+    placements files and the render): integer grid units, positive sizes, inside the
+    container, no two boxes overlapping (unless ``check_overlap=False``), and with ``items``
+    oriented sizes that are rotations of the item sizes. Raises ``ValueError`` naming the
+    first problem (``placement i ...``).
     """
-    cont = np.asarray(container, dtype=float).reshape(-1)
-    if cont.shape != (3,) or not np.all(np.isfinite(cont)) or np.any(cont <= 0):
-        raise ValueError(f"container must be three positive numbers (L, W, H), got {list(container)!r}")
-    try:
-        arr = np.asarray(placements, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"placements must be a list of [x, y, z, lx, ly, lz] numbers ({exc})") from None
-    if arr.size == 0:
-        return np.zeros((0, 6))
-    if arr.ndim != 2 or arr.shape[1] != 6:
-        raise ValueError(f"placements must have shape (n, 6) [x, y, z, lx, ly, lz], got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        bad = int(np.argwhere(~np.isfinite(arr))[0, 0])
-        raise ValueError(f"placement {bad} {arr[bad].tolist()} has a non-finite value")
-    eps = 1e-9
-    for i, (x, y, z, lx, ly, lz) in enumerate(arr):
-        if min(lx, ly, lz) <= 0:
-            raise ValueError(f"placement {i} {arr[i].tolist()} has a non-positive size")
-        if min(x, y, z) < -eps or x + lx > cont[0] + eps or y + ly > cont[1] + eps or z + lz > cont[2] + eps:
-            raise ValueError(
-                f"placement {i} {_fmt(arr[i])} lies outside the container {_fmt(cont)}"
-            )
-    if items is not None:
-        it = np.asarray(items, dtype=float)
-        if it.ndim != 2 or it.shape[1] != 3:
-            raise ValueError(f"items must have shape (n, 3) [l, w, h], got shape {it.shape}")
-        if it.shape[0] != arr.shape[0]:
-            raise ValueError(f"{it.shape[0]} items but {arr.shape[0]} placements")
-        same = np.all(np.sort(it, axis=1) == np.sort(arr[:, 3:], axis=1), axis=1)
-        if not np.all(same):
-            i = int(np.argmin(same))
-            raise ValueError(
-                f"placement {i} has oriented size {_fmt(arr[i, 3:])}, not a rotation of item {_fmt(it[i])}"
-            )
-    if check_overlap and arr.shape[0] > 1:
-        lo, hi = arr[:, :3], arr[:, :3] + arr[:, 3:]
-        inter = np.minimum(hi[:, None], hi[None]) - np.maximum(lo[:, None], lo[None])
-        vol = np.prod(np.clip(inter, 0.0, None), axis=-1)
-        np.fill_diagonal(vol, 0.0)
-        if np.any(vol > 1e-9):
-            i, j = (int(v) for v in np.argwhere(vol > 1e-9)[0])
-            raise ValueError(f"placements {i} {_fmt(arr[i])} and {j} {_fmt(arr[j])} overlap")
-    return arr
-
-
-def _fmt(v: np.ndarray) -> str:
-    return "[" + ", ".join(f"{float(a):g}" for a in v) + "]"
+    boxes = validate_placements(placements, container, items, check_overlap=check_overlap, noun="placement")
+    return np.asarray(boxes, dtype=float).reshape(-1, 6)
 
 
 # --------------------------------------------------------------------------- MJCF
@@ -482,9 +438,6 @@ class _Diverged(Exception):
         self.steps = steps
 
 
-check_packing = simulate_packing  # alias
-
-
 # --------------------------------------------------------------------------- batch
 def aggregate(results: Sequence[PackingStability]) -> dict[str, float]:
     """Aggregate statistics over packings.
@@ -594,62 +547,6 @@ def check_packings(
     agg["mode"] = mode
     agg["workers"] = workers
     return results, agg
-
-
-# --------------------------------------------------------------------------- files
-def load_placements_jsonl(
-    path: str | os.PathLike, container: Sequence[float] | None = None
-) -> list[dict[str, Any]]:
-    """Read a placements file: one JSON object per line,
-    ``{"index": i, "items": [[l, w, h], ...], "placements": [[x, y, z, lx, ly, lz], ...]}``.
-
-    ``items``, ``index`` and ``masses`` (kg per box, else uniform density) are
-    optional (index defaults to the record number).  With
-    ``container`` each packing is validated.  Raises ``PlacementFileError`` with the
-    file, the line number and the problem.
-    """
-    p = Path(path)
-    if not p.exists():
-        raise PlacementFileError(f"placements file not found: {p}")
-    if not p.is_file():
-        raise PlacementFileError(f"placements path is not a file: {p}")
-    records: list[dict[str, Any]] = []
-    with p.open("r", encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            if not line.strip():
-                continue
-            where = f"{p}:{lineno}"
-            try:
-                obj = json.loads(line)
-            except json.JSONDecodeError as exc:
-                raise PlacementFileError(f"{where}: malformed JSON line ({exc.msg} at column {exc.colno})") from None
-            if not isinstance(obj, dict):
-                raise PlacementFileError(f"{where}: expected a JSON object, got {type(obj).__name__}")
-            if "placements" not in obj:
-                raise PlacementFileError(f"{where}: missing key 'placements'")
-            index = obj.get("index", len(records))
-            try:
-                plc = obj["placements"]
-                if not isinstance(plc, list) or any(not isinstance(b, list) or len(b) != 6 for b in plc):
-                    raise ValueError("'placements' must be a list of [x, y, z, lx, ly, lz] lists")
-                items = obj.get("items")
-                if items is not None and (
-                    not isinstance(items, list) or any(not isinstance(b, list) or len(b) != 3 for b in items)
-                ):
-                    raise ValueError("'items' must be a list of [l, w, h] lists")
-                masses = obj.get("masses")
-                if masses is not None and (
-                    not isinstance(masses, list) or len(masses) != len(plc)
-                    or any(isinstance(m, bool) or not isinstance(m, (int, float)) or not m > 0 for m in masses)
-                ):
-                    raise ValueError("'masses' must be a list of positive numbers, one per placement")
-                if container is not None:
-                    validate_packing(container, plc, items)
-            except (ValueError, TypeError) as exc:
-                raise PlacementFileError(f"{where} (index {index}): {exc}") from None
-            records.append({"index": index, "items": obj.get("items"), "placements": plc,
-                            "masses": obj.get("masses")})
-    return records
 
 
 # --------------------------------------------------------------------------- render
@@ -770,8 +667,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if any(c <= 0 for c in container):
         ap.error(f"--container must be positive, got {list(container)}")
     try:
-        records = load_placements_jsonl(args.placements, container)
-    except PlacementFileError as exc:
+        records = read_placements(args.placements, container, check_items=True, check_overlap=True)
+    except (PlacementsFileError, FileNotFoundError) as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
     if not records:
         ap.exit(2, f"{ap.prog}: error: {args.placements}: no packings in file\n")
@@ -798,8 +695,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           f"stable {agg['stable_fraction']:.3f}, moved boxes {agg['moved_box_fraction']:.3f}, "
           f"mean displacement {agg['mean_displacement']:.4f}, {agg['wall_time']:.1f} s")
     if args.out:
-        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out).write_text(json.dumps(summary, indent=1) + "\n")
+        write_atomic(args.out, json.dumps(summary, indent=1) + "\n")
         print(f"summary written to {args.out}")
     if args.render_index is not None:
         k = next(i for i, r in enumerate(records) if r["index"] == args.render_index)

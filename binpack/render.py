@@ -13,8 +13,9 @@ Public API
 - :func:`render` -- dispatch on the output suffix (``.png`` / ``.html``).
 - :func:`render_env` -- render slot ``index`` of a live environment exposing
   ``env.placed_boxes(index)`` and ``env.container``.
-- :func:`load_placements` / :func:`load_container` -- read ``placements.jsonl`` and
-  ``summary.json``.
+- :func:`load_placements` / :func:`load_container` / :func:`validate_placements` -- read and
+  check ``placements.jsonl`` and ``summary.json`` (from :mod:`binpack.placements`, the one
+  reader of those files, shared with :mod:`binpack.physics`).
 - :func:`box_color` -- the deterministic per-box palette shared by PNG and HTML.
 
 CLI::
@@ -49,6 +50,15 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from binpack.placements import (
+    Box,
+    PlacementsFileError,
+    as_container,
+    load_container,
+    load_placements,
+    validate_placements,
+)
+
 # matplotlib is imported lazily (inside the drawing functions), so that the loaders
 # and the CLI's error paths stay cheap to import.
 
@@ -73,8 +83,6 @@ __all__ = [
 DEFAULT_CONTAINER: tuple[int, int, int] = (10, 10, 10)
 STATIC_FORMATS = (".png", ".pdf", ".svg")
 HTML_FORMATS = (".html", ".htm")
-
-Box = tuple[int, int, int, int, int, int]
 
 # --------------------------------------------------------------------------- colours
 
@@ -128,65 +136,6 @@ def _shade(rgb: Sequence[float], f: float) -> tuple[float, float, float]:
 
 def _fade(rgb: Sequence[float], amount: float = 0.6) -> tuple[float, float, float]:
     return tuple(c + (1.0 - c) * amount for c in rgb)  # type: ignore[return-value]
-
-
-# --------------------------------------------------------------------------- validation
-
-
-class PlacementsFileError(ValueError):
-    """A placements file / record is malformed, lacks an index, or violates the container."""
-
-
-def _as_int(v: Any, what: str) -> int:
-    if isinstance(v, bool):
-        raise ValueError(f"{what}: expected an integer, got {v!r}")
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        raise ValueError(f"{what}: expected an integer, got {v!r}") from None
-    if not math.isfinite(f) or f != int(f):
-        raise ValueError(f"{what}: expected an integer, got {v!r}")
-    return int(f)
-
-
-def _as_container(container: Any) -> tuple[int, int, int]:
-    try:
-        vals = list(container)
-    except TypeError:
-        raise ValueError(f"container must be (L, W, H), got {container!r}") from None
-    if len(vals) != 3:
-        raise ValueError(f"container must be (L, W, H), got {container!r}")
-    c = tuple(_as_int(v, "container") for v in vals)
-    if min(c) <= 0:
-        raise ValueError(f"container sizes must be positive, got {c}")
-    return c  # type: ignore[return-value]
-
-
-def validate_placements(
-    placements: Iterable[Sequence[Any]], container: Sequence[int] | None = None
-) -> list[Box]:
-    """Normalise placements to int 6-tuples; check sizes > 0, corners >= 0 and,
-    if ``container`` is given, that every box lies inside it. Raises ``ValueError``."""
-    out: list[Box] = []
-    cont = _as_container(container) if container is not None else None
-    for i, p in enumerate(placements):
-        try:
-            vals = list(p)
-        except TypeError:
-            raise ValueError(f"box {i}: expected [x, y, z, lx, ly, lz], got {p!r}") from None
-        if len(vals) != 6:
-            raise ValueError(f"box {i}: expected [x, y, z, lx, ly, lz], got {p!r}")
-        b = tuple(_as_int(v, f"box {i}") for v in vals)
-        if min(b[3:]) <= 0:
-            raise ValueError(f"box {i}: sizes must be positive, got {list(b)}")
-        if min(b[:3]) < 0:
-            raise ValueError(f"box {i}: corner must be >= 0, got {list(b)}")
-        if cont is not None and any(b[k] + b[k + 3] > cont[k] for k in range(3)):
-            raise ValueError(
-                f"box {i} {list(b)} lies outside the container {list(cont)}"
-            )
-        out.append(b)  # type: ignore[arg-type]
-    return out
 
 
 # --------------------------------------------------------------------------- geometry
@@ -458,7 +407,7 @@ def draw_packing(
     container are drawn (the limits grow) -- use :func:`validate_placements` with the
     container to reject them.
     """
-    cont = _as_container(container)
+    cont = as_container(container)
     boxes = validate_placements(placements)
     n = len(boxes)
     if ax is None:
@@ -1010,7 +959,7 @@ def render_html(
     The packing is embedded as JSON in ``<script id="packing-data"
     type="application/json">`` as ``{"container", "boxes", "colors", "title"}``.
     """
-    cont = _as_container(container)
+    cont = as_container(container)
     boxes = validate_placements(placements)
     rgb = _resolve_colors(colors, len(boxes))
     from matplotlib.colors import to_hex
@@ -1057,87 +1006,9 @@ def render_env(env, index: int = 0, path: str | Path = "packing.png", **kw) -> P
     ``env.container`` (``(L, W, H)``); tensors/numpy values are accepted. The format
     follows the suffix of ``path`` (``.png``/``.html``); ``kw`` goes to the renderer.
     """
-    container = _as_container([int(v) for v in env.container])
+    container = as_container([int(v) for v in env.container])
     boxes = [[int(v) for v in b] for b in env.placed_boxes(index)]
     return render(container, boxes, path, **kw)
-
-
-# --------------------------------------------------------------------------- loading
-
-
-def load_placements(
-    path: str | Path, index: int, container: Sequence[int] | None = None
-) -> tuple[list[list[int]], list[list[int]]]:
-    """Read record ``index`` (its ``"index"`` field) of a ``placements.jsonl`` file.
-
-    Returns ``(items, placements)`` as lists of int lists (``items`` may be absent:
-    ``[]``; a record without ``"index"`` has its 0-based record number). Raises
-    ``FileNotFoundError`` for a missing file and :class:`PlacementsFileError` (a
-    ``ValueError``) for a malformed line (with its line number), a missing index, or
-    -- when ``container`` is given -- a box outside the container. Lines after the
-    first matching record are not read.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"placements file not found: {path}")
-    seen: list[int] = []
-    records = 0
-    with path.open("r", encoding="utf-8") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise PlacementsFileError(
-                    f"{path}:{lineno}: malformed JSON ({e.msg} at column {e.colno})"
-                ) from None
-            if not isinstance(rec, dict):
-                raise PlacementsFileError(
-                    f"{path}:{lineno}: expected a JSON object, got {type(rec).__name__}")
-            try:  # like binpack.physics: a missing index is the record number
-                rec_index = _as_int(rec.get("index", records), "index")
-            except ValueError as e:
-                raise PlacementsFileError(f"{path}:{lineno}: {e}") from None
-            records += 1
-            if rec_index != index:
-                seen.append(rec_index)
-                continue
-            if not isinstance(rec.get("placements"), list):
-                raise PlacementsFileError(f"{path}:{lineno}: missing 'placements' list")
-            try:
-                boxes = validate_placements(rec["placements"], container)
-                items_raw = rec.get("items", [])
-                if not isinstance(items_raw, list):
-                    raise ValueError("'items' must be a list")
-                items = [[_as_int(v, f"item {j}") for v in it] for j, it in enumerate(items_raw)]
-            except (ValueError, TypeError) as e:
-                raise PlacementsFileError(f"{path}:{lineno}: {e}") from None
-            return items, [list(b) for b in boxes]
-    if seen:
-        avail = f"{len(seen)} records, indices {min(seen)}..{max(seen)}"
-    else:
-        avail = "no records"
-    raise PlacementsFileError(f"{path}: index {index} not found ({avail})")
-
-
-def load_container(jsonl_path: str | Path) -> tuple[int, int, int] | None:
-    """Container from ``summary.json`` beside the jsonl (``{"env": {"container": ...}}``),
-    or None if there is no such file or entry. A malformed summary raises ValueError."""
-    summary = Path(jsonl_path).with_name("summary.json")
-    if not summary.is_file():
-        return None
-    try:
-        data = json.loads(summary.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as e:
-        raise PlacementsFileError(f"{summary}: malformed JSON ({e.msg})") from None
-    env = data.get("env") if isinstance(data, dict) else None
-    if not isinstance(env, dict) or env.get("container") is None:
-        return None
-    try:
-        return _as_container(env["container"])
-    except ValueError as e:
-        raise PlacementsFileError(f"{summary}: {e}") from None
 
 
 # --------------------------------------------------------------------------- CLI
@@ -1174,7 +1045,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             tuple(args.container) if args.container is not None
             else load_container(args.jsonl) or DEFAULT_CONTAINER
         )
-        container = _as_container(container)
+        container = as_container(container)
         _, boxes = load_placements(args.jsonl, args.index, container)
         title = args.title
         written = [render(container, boxes, args.out, title=title)]

@@ -34,7 +34,9 @@ import torch
 from omegaconf import OmegaConf
 
 from binpack.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
-from binpack.evaluate import env_kwargs, exit_on_bad_input, run_episodes
+from binpack.config import RESUME_KEYS, env_kwargs
+from binpack.evaluate import exit_on_bad_input
+from binpack.rollout import run_episodes
 from binpack.factory import (
     agent_config,
     frames_per_batch,
@@ -52,10 +54,6 @@ from binpack.modules import logits_module_of
 from binpack.objectives import PackingSACLoss, n_step_transitions
 
 log = logging.getLogger(__name__)
-
-# env settings a checkpoint's networks and targets depend on: a resume must not change them
-RESUME_KEYS = ("container", "orientations", "support", "support_params", "action_mode", "num_candidates",
-               "lookahead", "weights", "load_order", "reward_scale", "items")
 
 
 def validate(actor, cfg) -> float:

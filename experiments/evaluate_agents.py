@@ -28,7 +28,9 @@ VARIANTS = {
 def main() -> None:
     from binpack.checkpoint import export, load_checkpoint
     from binpack.compare import env_preset
-    from binpack.evaluate import env_kwargs, evaluate, trained_env, write_atomic, write_evaluation
+    from binpack.config import env_kwargs
+    from binpack.evaluate import evaluate, trained_env, write_evaluation
+    from binpack.io import write_atomic
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")

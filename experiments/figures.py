@@ -74,7 +74,8 @@ def training_curves() -> None:
 def packings() -> None:
     import matplotlib.pyplot as plt
 
-    from binpack.render import draw_packing, load_placements, render_steps
+    from binpack.placements import load_placements
+    from binpack.render import draw_packing, render_steps
 
     figure = plt.figure(figsize=(4.2 * len(DATASETS), 4.4))
     for column, dataset in enumerate(DATASETS):

@@ -45,7 +45,9 @@ def entries() -> dict[str, tuple[str, dict, str, dict]]:
 
 def main() -> None:
     from binpack.envs import PackingEnv
-    from binpack.evaluate import decision_latency, load_policy, write_atomic
+    from binpack.evaluate import load_policy
+    from binpack.io import write_atomic
+    from binpack.rollout import decision_latency
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--decisions", type=int, default=300)

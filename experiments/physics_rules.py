@@ -28,7 +28,9 @@ DATASETS = ("rs", "cut1", "cut2")
 
 def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: int) -> dict:
     from binpack.compare import env_preset
-    from binpack.evaluate import env_kwargs, evaluate, trained_env, write_atomic, write_evaluation
+    from binpack.config import env_kwargs
+    from binpack.evaluate import evaluate, trained_env, write_evaluation
+    from binpack.io import write_atomic
     from binpack.physics import check_packings
 
     concrete = policy.format(dataset=dataset)

@@ -17,7 +17,7 @@ import json
 import re
 from pathlib import Path
 
-from binpack.evaluate import write_atomic
+from binpack.io import write_atomic
 from binpack.published import DATASETS, TABLE_III, ZHAO_2021
 
 ROOT = Path(__file__).resolve().parents[1]

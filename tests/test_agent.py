@@ -140,6 +140,7 @@ def test_deterministic_chain_is_reproducible_and_random_chain_varies():
 def test_recorded_chain_noise_makes_the_log_probability_exact(sampler):
     logits = DiffusionLogits(**GRID, steps=10, sampler=sampler, sample_steps=4, eta=1.0, hidden=32,
                              record_noise=True, **SMALL)
+    torch.nn.init.normal_(logits.denoiser.body[-1].weight)  # a trained-looking chain, sensitive to its noise
     actor = make_actor(logits)
     td = observation(16, 600)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
@@ -285,14 +286,14 @@ def test_candidate_features_match_the_grid_contact_and_waste():
     contact = (contact_area(grid).float() / faces).view(32, -1)
     for n in range(32):
         for k in range(32):
-            if not td["action_mask"][n, k]:
+            if td["candidates"][n, k, 3] == 0:  # padding (an ended episode's mask is all True)
                 assert features[n, k].abs().sum() == 0
                 continue
             x, y, zc, lx, ly, lz = td["candidates"][n, k].tolist()
             o = sizes[n].tolist().index([lx, ly, lz])
             assert features[n, k, 3] == pytest.approx(float(contact[n, o * 100 + x * 10 + y]), abs=1e-6)
             area = contact_area(grid)[n, o, x, y]
-            assert features[n, k, 4] == pytest.approx(float(area) / 100, abs=1e-6)
+            assert features[n, k, 4] == pytest.approx(float(area) / (2 * (lx * ly + ly * lz + lx * lz)), abs=1e-6)
             footprint = td["height_map"][n, x:x + lx, y:y + ly]
             assert zc == int(footprint.max())
             assert features[n, k, 2] == pytest.approx(float((footprint == zc).float().mean()), abs=1e-6)

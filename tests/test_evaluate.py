@@ -10,8 +10,9 @@ import torch
 
 from binpack.envs import PackingEnv
 from binpack.envs.geometry import oriented_sizes
-from binpack.evaluate import EpisodeRecord, evaluate, run_episodes, summarize, write_evaluation
+from binpack.evaluate import evaluate, write_evaluation
 from binpack.heuristics import make_heuristic
+from binpack.rollout import EpisodeRecord, run_episodes, summarize
 
 ROOT = Path(__file__).resolve().parents[1]
 CUT1 = ROOT / "data" / "test" / "cut1.npz"

@@ -10,8 +10,9 @@ from hypothesis import strategies as st
 
 from binpack.envs import PackingEnv
 from binpack.envs.cutting import cut_container, cut_sequence, order_pieces
-from binpack.envs.datasets import SequenceFileError, generate_sequences, load_sequences, main, save_sequences
+from binpack.envs.datasets import generate_sequences, main
 from binpack.envs.items import CutItems, RandomItems, make_item_source
+from binpack.envs.sequences import SequenceFileError, load_sequences, save_sequences
 
 
 def test_rs_draws_from_the_64_types_and_repeats_by_index():

@@ -19,12 +19,12 @@ from binpack.physics import (  # noqa: E402
     PhysicsConfig,
     build_mjcf,
     check_packings,
-    load_placements_jsonl,
     main,
     render_packing,
     simulate_packing,
     validate_packing,
 )
+from binpack.placements import read_placements as load_placements_jsonl  # noqa: E402
 
 C = (10, 10, 10)
 REPO = Path(__file__).resolve().parents[1]

@@ -17,7 +17,7 @@ import binpack.evaluate as harness
 from binpack.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
 from binpack.envs import PackingEnv
 from binpack.envs.candidates import rank_candidates
-from binpack.envs.datasets import SequenceFileError, load_sequences, save_sequences
+from binpack.envs.sequences import SequenceFileError, load_sequences, save_sequences
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
 from binpack.heuristics import make_heuristic
 

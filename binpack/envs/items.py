@@ -10,7 +10,7 @@ seed and ``i``, never on how many environments share the batch, so a file's sequ
 * :class:`CutItems` (``"cut1"``, ``"cut2"``): a full container cut into pieces
   (:mod:`binpack.envs.cutting`), CUT-1 bottom-up, CUT-2 in stacking-dependency order.
 * :class:`SequenceSet`: an explicit list of sequences or a sequence file
-  (:mod:`binpack.envs.datasets`); index ``i`` maps to sequence ``i % len``.
+  (:mod:`binpack.envs.sequences`); index ``i`` maps to sequence ``i % len``.
 
 Example:
     >>> import torch
@@ -36,9 +36,9 @@ import numpy as np
 import torch
 
 from binpack.envs.cutting import check_cut_params, cut_sequence
+from binpack.envs.sequences import MAX_SIDE, read_sequence_file, validate_sequences
 
 WEIGHT_MODES = (None, "volume", "random")
-MAX_SIDE = 2**31 - 1  # the largest item side a sequence may hold (the env further needs it to fit)
 _BLOCK = 1024
 _CACHE_BLOCKS = 8
 # the ``item_options`` of each generated source
@@ -300,64 +300,6 @@ class SequenceSet(ItemSource):
         return ItemBatch(items, self.lengths[rows], weights)
 
 
-def validate_sequences(sequences, name: str = "sequences"):
-    """Check a list of sequences of [l, w, h] (or [l, w, h, weight]); return padded tensors.
-
-    Raises ``ValueError`` naming the offending sequence and item.
-    """
-    if isinstance(sequences, (str, Path)) or not hasattr(sequences, "__len__"):
-        raise ValueError(f"{name}: expected a list of sequences, got {type(sequences).__name__}")
-    if len(sequences) == 0:
-        raise ValueError(f"{name}: no sequences")
-    width = None
-    rows = []
-    for s, sequence in enumerate(sequences):
-        try:
-            raw = np.asarray(sequence)
-            if raw.dtype.kind not in "biuf":  # strings ("2" would convert), objects
-                raise TypeError(f"items of type {raw.dtype}")
-            array = raw.astype(np.float64)
-        except (TypeError, ValueError, OverflowError) as error:
-            raise ValueError(f"{name}: sequence {s} is not a list of numeric items ({error})") from None
-        if array.ndim != 2 or array.shape[0] == 0 or array.shape[1] not in (3, 4):
-            raise ValueError(
-                f"{name}: sequence {s} must be a non-empty list of [l, w, h] or [l, w, h, weight] items, "
-                f"got an array of shape {array.shape}"
-            )
-        if width is None:
-            width = array.shape[1]
-        elif array.shape[1] != width:
-            raise ValueError(f"{name}: sequence {s} has {array.shape[1]} columns, earlier ones have {width}")
-        sizes = array[:, :3]
-        with np.errstate(invalid="ignore"):
-            bad = np.nonzero(~np.isfinite(sizes).all(1) | ~(sizes > 0).all(1) | (sizes > MAX_SIDE).any(1)
-                             | (sizes != np.round(sizes)).any(1))[0]
-        if len(bad):
-            raise ValueError(
-                f"{name}: sequence {s} item {int(bad[0])} has size {sizes[bad[0]].tolist()}; "
-                f"sides must be positive integers <= {MAX_SIDE}"
-            )
-        if width == 4:
-            weight = array[:, 3]
-            bad = np.nonzero(~np.isfinite(weight) | ~(weight > 0) | (weight > np.finfo(np.float32).max))[0]
-            if len(bad):
-                item = int(bad[0])
-                raise ValueError(
-                    f"{name}: sequence {s} item {item} has weight {weight[item]}; weights must be positive "
-                    "finite numbers (within float32)"
-                )
-        rows.append(array)
-    max_length = max(len(r) for r in rows)
-    items = torch.zeros(len(rows), max_length, 3, dtype=torch.int64)
-    lengths = torch.tensor([len(r) for r in rows], dtype=torch.int64)
-    weights = torch.zeros(len(rows), max_length) if width == 4 else None
-    for s, array in enumerate(rows):
-        items[s, : len(array)] = torch.as_tensor(array[:, :3], dtype=torch.int64)
-        if weights is not None:
-            weights[s, : len(array)] = torch.as_tensor(array[:, 3], dtype=torch.float32)
-    return items, lengths, weights
-
-
 DATASETS = ("rs", "cut1", "cut2")
 
 
@@ -386,8 +328,6 @@ def make_item_source(
         order = "z" if items == "cut1" else "stack"
         return CutItems(container, order, seed=seed, weights=weights, **options)
     if isinstance(items, (str, Path)):
-        from binpack.envs.datasets import read_sequence_file
-
         if options:
             raise ValueError(f"item_options {sorted(options)} do not apply to a sequence file")
         path = Path(items)

@@ -21,9 +21,8 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from binpack.modules.critic import CandidateScorer
-from binpack.modules.encoder import StateEncoder, candidate_inputs
-from binpack.modules.features import CANDIDATE_FEATURES
-from binpack.modules.policy import LogitsModule
+from binpack.modules.encoder import StateEncoder, candidate_input_size, candidate_inputs
+from binpack.modules.policy import LogitsModule, start_near_zero
 
 
 class CategoricalLogits(LogitsModule):
@@ -50,7 +49,9 @@ class CategoricalLogits(LogitsModule):
             self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
             self.global_ = nn.Linear(embedding, self.num_actions)
         else:
-            self.score = CandidateScorer(width + 6 + len(CANDIDATE_FEATURES), embedding, hidden, layers=1)
+            self.score = CandidateScorer(candidate_input_size(width), embedding, hidden, layers=1)
+            if self.prior_scale:
+                start_near_zero(self.score.body[-1])
 
     def raw_logits(self, td: TensorDictBase, observation, train: bool) -> tuple[torch.Tensor, torch.Tensor]:
         fmap, flat = self.encoder(observation.planes)

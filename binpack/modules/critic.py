@@ -34,11 +34,11 @@ from binpack.batched import EnvShape, PackingModule
 from binpack.modules.encoder import (
     Observation,
     StateEncoder,
+    candidate_input_size,
     candidate_inputs,
     observation_in_keys,
     prepare_observation,
 )
-from binpack.modules.features import CANDIDATE_FEATURES
 from binpack.modules.policy import make_planes, num_actions
 
 
@@ -71,11 +71,12 @@ class _CriticBase(PackingModule):
         self.num_actions = num_actions(container, orientations, action_mode, num_candidates)
         self.env_shape = EnvShape(self.container, orientations, action_mode, self.num_actions, lookahead)
         self.planes = make_planes(container, orientations, action_mode, planes, side_range)
+        self.max_side = int(side_range[1]) if side_range is not None else None
         self.in_channels = 1 + 3 * lookahead + (self.planes.channels if self.planes is not None else 0)
         self.in_keys = observation_in_keys(action_mode)
 
     def observe(self, td: TensorDictBase) -> Observation:
-        return prepare_observation(td, self.container, self.planes, self.action_mode)
+        return prepare_observation(td, self.container, self.planes, self.action_mode, self.max_side)
 
 
 class QHead(nn.Module):
@@ -91,7 +92,7 @@ class QHead(nn.Module):
             self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
             self.global_ = nn.Linear(embedding, orientations * L * W)
         else:
-            self.score = CandidateScorer(width + 6 + len(CANDIDATE_FEATURES), embedding, hidden, layers=2)
+            self.score = CandidateScorer(candidate_input_size(width), embedding, hidden, layers=2)
 
     def forward(self, fmap: torch.Tensor, flat: torch.Tensor, observation: Observation) -> torch.Tensor:
         if self.action_mode == "grid":
@@ -129,7 +130,10 @@ class QValueNetwork(_CriticBase):
 
 
 class TwinQCritic(_CriticBase):
-    """Two independent :class:`QValueNetwork` s; writes ``action_value`` (..., 2, A)."""
+    """Two Q(s, .) estimates; writes ``action_value`` (..., 2, A). Two independent
+    :class:`QValueNetwork` s, or with ``shared_encoder`` one encoder and two action heads
+    (about half the cost: the encoder dominates; the heads still disagree where it matters,
+    on the actions)."""
 
     def __init__(
         self,
@@ -140,18 +144,29 @@ class TwinQCritic(_CriticBase):
         lookahead: int = 1,
         planes: Sequence[str] = (),
         side_range: tuple[int, int] | None = None,
+        shared_encoder: bool = False,
         **network,
     ) -> None:
         super().__init__(container, orientations, action_mode, num_candidates, lookahead, planes, side_range)
         shape = dict(container=container, orientations=orientations, action_mode=action_mode,
                      num_candidates=num_candidates, lookahead=lookahead, planes=planes, side_range=side_range)
-        self.q1 = QValueNetwork(**shape, **network)
-        self.q2 = QValueNetwork(**shape, **network)
+        self.shared_encoder = shared_encoder
+        if shared_encoder:
+            hidden = network.pop("hidden", 128)
+            self.encoder = StateEncoder(self.in_channels, self.container[:2], **network)
+            self.heads = nn.ModuleList(
+                QHead(self.encoder, self.container, orientations, action_mode, hidden) for _ in range(2))
+        else:
+            self.q1 = QValueNetwork(**shape, **network)
+            self.q2 = QValueNetwork(**shape, **network)
         self.out_keys = ["action_value"]
 
     def q_values(self, td: TensorDictBase) -> torch.Tensor:
         """(N, 2, A) twin Q(s, .) for a flat tensordict."""
         observation = self.observe(td)
+        if self.shared_encoder:
+            fmap, flat = self.encoder(observation.planes)
+            return torch.stack([head(fmap, flat, observation) for head in self.heads], 1)
         return torch.stack([self.q1.q_values(observation), self.q2.q_values(observation)], 1)
 
     def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
@@ -179,7 +194,7 @@ class ValueNetwork(_CriticBase):
         self.encoder = StateEncoder(self.in_channels, self.container[:2], channels, embedding)
         pooled = 0
         if action_mode == "candidates":
-            self.candidate = nn.Sequential(nn.Linear(self.encoder.out_channels + 6 + len(CANDIDATE_FEATURES), hidden),
+            self.candidate = nn.Sequential(nn.Linear(candidate_input_size(self.encoder.out_channels), hidden),
                                            nn.ReLU())
             pooled = hidden
         self.value = nn.Sequential(nn.Linear(embedding + pooled, hidden), nn.ReLU(), nn.Linear(hidden, 1))

@@ -42,9 +42,8 @@ from tensordict import TensorDictBase
 from torch import nn
 from torch.nn import functional as F
 
-from binpack.modules.encoder import StateEncoder, candidate_inputs
-from binpack.modules.features import CANDIDATE_FEATURES
-from binpack.modules.policy import LogitsModule, is_random
+from binpack.modules.encoder import StateEncoder, candidate_input_size, candidate_inputs
+from binpack.modules.policy import LogitsModule, is_random, start_near_zero
 
 SAMPLERS = ("ddpm", "ddim")
 PREDICTIONS = ("x0", "epsilon")
@@ -227,7 +226,9 @@ class DiffusionLogits(LogitsModule):
         if action_mode == "grid":
             self.denoiser = FlatDenoiser(self.num_actions, embedding, hidden)
         else:
-            self.denoiser = SetDenoiser(self.encoder.out_channels + 6 + len(CANDIDATE_FEATURES), embedding, hidden)
+            self.denoiser = SetDenoiser(candidate_input_size(self.encoder.out_channels), embedding, hidden)
+        if self.prior_scale:
+            start_near_zero(self.denoiser.body[-1])
         self.schedule = NoiseSchedule(steps, schedule)
         self.sampler, self.sample_steps, self.eta = sampler, sample_steps, eta
         self.train_sampler, self.train_steps = train_sampler, train_steps

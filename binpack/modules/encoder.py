@@ -25,6 +25,8 @@ import torch
 from tensordict import TensorDictBase
 from torch import nn
 
+from binpack.modules.features import CANDIDATE_FEATURES, candidate_placement_features
+
 
 class StateEncoder(nn.Module):
     """Conv3x3 stack (ReLU) on the state planes; the flat embedding reads the whole map
@@ -75,16 +77,18 @@ class Observation(NamedTuple):
     candidate_features: torch.Tensor | None = None
 
 
-def observation_in_keys(action_mode: str, needs_mask: bool = True) -> list[str]:
-    keys = ["height_map", "items"] + (["action_mask"] if needs_mask else [])
-    return keys + (["candidates"] if action_mode == "candidates" else [])
+def observation_in_keys(action_mode: str) -> list[str]:
+    """The keys the networks read; ``candidate_features`` is optional (computed when absent,
+    so a loss computes it once for every network reading the same states)."""
+    keys = ["height_map", "items", "action_mask"]
+    return keys + (["candidates", "candidate_features"] if action_mode == "candidates" else [])
 
 
-def prepare_observation(td: TensorDictBase, container, planes: nn.Module | None, action_mode: str) -> Observation:
+def prepare_observation(td: TensorDictBase, container, planes: nn.Module | None, action_mode: str,
+                        max_side: int | None = None) -> Observation:
     """The state planes followed by the placement planes (:mod:`binpack.modules.features`);
-    in candidates mode also the candidates and their placement features."""
-    from binpack.modules.features import candidate_placement_features
-
+    in candidates mode also the candidates and their placement features (``td``'s own
+    ``candidate_features`` when present)."""
     height_map = td["height_map"].long()
     items = td["items"].long()
     inputs = state_planes(height_map, items, container)
@@ -93,17 +97,30 @@ def prepare_observation(td: TensorDictBase, container, planes: nn.Module | None,
     if action_mode != "candidates":
         return Observation(inputs)
     candidates = td["candidates"].long()
-    return Observation(inputs, candidates, candidate_placement_features(height_map, candidates, container))
+    features = td.get("candidate_features", None)
+    if features is None:
+        features = candidate_placement_features(height_map, candidates, container, max_side)
+    return Observation(inputs, candidates, features)
+
+
+def candidate_input_size(channels: int) -> int:
+    """Width of :func:`candidate_inputs` for an encoder of ``channels`` output channels."""
+    return 2 * channels + 6 + len(CANDIDATE_FEATURES)
 
 
 def candidate_inputs(fmap: torch.Tensor, observation: Observation, container: Sequence[int]) -> torch.Tensor:
-    """Per candidate: the feature map at its (x, y), its normalised (x, y, z, lx, ly, lz) and
-    its placement features: ``fmap`` (N, C, L, W) -> (N, K, C + 6 + F)."""
+    """Per candidate: the feature map at its front-left and back-right footprint cells (so the
+    scorer sees the box's whole neighbourhood), its normalised (x, y, z, lx, ly, lz) and its
+    placement features: ``fmap`` (N, C, L, W) -> (N, K, :func:`candidate_input_size`)."""
     candidates = observation.candidates
     n, channels, L, W = fmap.shape
     x = candidates[..., 0].clamp(0, L - 1)
     y = candidates[..., 1].clamp(0, W - 1)
-    index = (x * W + y).unsqueeze(1).expand(n, channels, -1)
-    local = fmap.flatten(2).gather(2, index).transpose(1, 2)
+    far_x = (candidates[..., 0] + candidates[..., 3] - 1).clamp(0, L - 1)
+    far_y = (candidates[..., 1] + candidates[..., 4] - 1).clamp(0, W - 1)
+    cells = torch.cat([x * W + y, far_x * W + far_y], 1)
+    local = fmap.flatten(2).gather(2, cells.unsqueeze(1).expand(n, channels, -1)).transpose(1, 2)
+    near, far = local.chunk(2, 1)
     scale = torch.tensor([*container, *container], dtype=fmap.dtype, device=fmap.device)
-    return torch.cat([local, candidates.to(fmap.dtype) / scale, observation.candidate_features.to(fmap.dtype)], -1)
+    features = observation.candidate_features.to(fmap.dtype)
+    return torch.cat([near, far, candidates.to(fmap.dtype) / scale, features], -1)

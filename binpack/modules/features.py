@@ -7,9 +7,13 @@ lz) of the env's ``candidates`` key by ``CANDIDATE_FEATURES``:
 * ``support``: the fraction of the footprint resting on something at z;
 * ``contact``: the fraction of the box's bottom and side faces touching the floor, walls or
   boxes; ``contact_area``: the same faces counted (best fit's score,
-  :func:`binpack.heuristics.grid.contact_area`, at this placement), over L * W;
+  :func:`binpack.heuristics.grid.contact_area`, at this placement) over the box's whole
+  surface (the same for every orientation, so its argmax is best fit's choice);
 * ``waste``: the volume left empty under the box, area * z - (sum of heights under it), over
-  area * H.
+  area * H;
+* ``wells``: the depth of the one-cell-wide wells the box leaves beside it (a neighbouring
+  column lower than both the box top and the column beyond it, or the wall: space no item of
+  side >= 2 can fill from beside), summed along the four edges, over 2 (lx + ly) H.
 
 Padding candidates (sizes 0) get zeros. The cost is one gather over each candidate's
 footprint and edges, not a pass over the whole grid, so replayed states are cheap to describe.
@@ -23,7 +27,7 @@ Example:
     >>> hmap = torch.zeros(1, 4, 4, dtype=torch.long)
     >>> corner = torch.tensor([[[0, 0, 0, 2, 2, 2]]])  # a 2x2x2 box in the corner of a 4^3 bin
     >>> [round(v, 3) for v in candidate_placement_features(hmap, corner, (4, 4, 4))[0, 0].tolist()]
-    [0.0, 0.5, 1.0, 0.6, 0.75, 0.0]
+    [0.0, 0.5, 1.0, 0.6, 0.5, 0.0, 0.0]
     >>> planes = PlacementPlanes((4, 4, 4), orientations=1, names=("mask", "height", "contact"))
     >>> planes(hmap, torch.tensor([[2, 2, 2]]), torch.ones(1, 16, dtype=torch.bool)).shape
     torch.Size([1, 3, 4, 4])
@@ -41,19 +45,21 @@ from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
 from binpack.heuristics.base import Placements
 from binpack.heuristics.grid import contact_area, footprint_sum
 
-CANDIDATE_FEATURES = ("height", "top", "support", "contact", "contact_area", "waste")
+CANDIDATE_FEATURES = ("height", "top", "support", "contact", "contact_area", "waste", "wells")
 PLANES = ("mask", "height", "contact", "waste")
 
 
-def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Tensor, container: Sequence[int]):
+def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Tensor, container: Sequence[int],
+                                 max_side: int | None = None):
     """(N, K, len(CANDIDATE_FEATURES)) float features of ``candidates`` (N, K, 6) on
-    ``height_map`` (N, L, W)."""
+    ``height_map`` (N, L, W); ``max_side`` bounds the candidates' lx and ly (default: the
+    larger of L and W; a tighter bound is faster)."""
     n, L, W = height_map.shape
     H = int(container[2])
     height_map = height_map.long()
     x, y, z, lx, ly, lz = candidates.long().unbind(-1)
     k = candidates.shape[1]
-    side = max(int(candidates[..., 3:5].max()), 1) if candidates.numel() else 1
+    side = int(max_side or max(L, W))  # a fixed bound, not the data's: no .item() (vmap, compile)
     d = torch.arange(side, device=height_map.device)
     rows = (x[..., None, None] + d.view(side, 1)).clamp(max=L - 1)
     cols = (y[..., None, None] + d.view(1, side)).clamp(max=W - 1)
@@ -62,23 +68,28 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
     bottom = ((cells == z[..., None, None]) & inside).sum((-1, -2))
     under = (cells * inside).sum((-1, -2))
 
-    padded = F.pad(height_map, (1, 1, 1, 1), value=H).reshape(n, -1)
+    # the four edges' neighbouring columns and the columns beyond them (padded indices, walls
+    # at height H), gathered at once: (N, K, 2, 4, side)
+    padded = F.pad(height_map, (2, 2, 2, 2), value=H).reshape(n, -1)
+    along_y = (y.unsqueeze(-1) + 2 + d).clamp(max=W + 3)
+    along_x = (x.unsqueeze(-1) + 2 + d).clamp(max=L + 3)
 
-    def edge(row: torch.Tensor, col: torch.Tensor, length: torch.Tensor) -> torch.Tensor:
-        """Overlap of [z, z + lz) with the neighbouring columns (padded indices) along an edge."""
-        index = (row * (W + 2) + col).clamp(0, (L + 2) * (W + 2) - 1)
-        column = padded.gather(1, index.reshape(n, -1)).view(n, k, side)
-        overlap = (column - z.unsqueeze(-1)).clamp(min=0).minimum(lz.unsqueeze(-1))
-        return (overlap * (d < length.unsqueeze(-1))).sum(-1)
+    def edges(offset: int):
+        """offset 0: the neighbouring columns; 1: the columns one further out."""
+        def across(v):
+            return v.unsqueeze(-1).expand(-1, -1, side)
 
-    along_y = (y.unsqueeze(-1) + 1 + d).clamp(max=W + 1)
-    along_x = (x.unsqueeze(-1) + 1 + d).clamp(max=L + 1)
-    sides = (
-        edge(x.unsqueeze(-1).expand(-1, -1, side), along_y, ly)
-        + edge((x + lx + 1).unsqueeze(-1).expand(-1, -1, side), along_y, ly)
-        + edge(along_x, y.unsqueeze(-1).expand(-1, -1, side), lx)
-        + edge(along_x, (y + ly + 1).unsqueeze(-1).expand(-1, -1, side), lx)
-    )
+        rows = torch.stack([across(x + 1 - offset), across(x + lx + 2 + offset), along_x, along_x], 2)
+        cols = torch.stack([along_y, along_y, across(y + 1 - offset), across(y + ly + 2 + offset)], 2)
+        return rows.clamp(0, L + 3) * (W + 4) + cols.clamp(0, W + 3)
+
+    index = torch.stack([edges(0), edges(1)], 2)
+    neighbour, beyond = padded.gather(1, index.reshape(n, -1)).view(n, k, 2, 4, side).unbind(2)
+    along = d < torch.stack([ly, ly, lx, lx], -1).unsqueeze(-1)
+    top = (z + lz)[..., None, None]
+    overlap = (neighbour - z[..., None, None]).clamp(min=0).minimum(lz[..., None, None])
+    sides = (overlap * along).sum((-1, -2))
+    wells = ((beyond.minimum(top) - neighbour).clamp(min=0) * along).sum((-1, -2))
     area = (lx * ly).clamp(min=1).float()
     faces = (lx * ly + 2 * lz * (lx + ly)).clamp(min=1).float()
     real = (lx > 0).float()
@@ -87,8 +98,9 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
         (z + lz).float() / H,
         bottom.float() / area,
         (bottom + sides).float() / faces,
-        (bottom + sides).float() / (L * W),
+        (bottom + sides).float() / (2 * (lx * ly + ly * lz + lx * lz)).clamp(min=1).float(),
         (area * z - under).float() / (area * H),
+        wells.float() / (2 * (lx + ly) * H).clamp(min=1),
     ]
     return torch.stack(features, -1) * real.unsqueeze(-1)
 

@@ -15,8 +15,8 @@ Options every logits module has:
   ``mask_mode="predicted"`` the policy masks with its prediction (``predicted_mask``, never
   empty) instead of the env's ``action_mask``, for deployment without the true mask.
 * ``prior_scale`` (candidates mode): ``prior_scale`` times each candidate's contact area
-  (best fit's score, over L * W) is added to the logits, so a fresh network acts like a soft
-  best fit and learning corrects it (0 = off).
+  (best fit's score, over the box's surface) is added to the logits; the heads' last layers
+  then start near zero, so a fresh network acts like a soft best fit and learning corrects it (0 = off).
 
 Example:
     >>> import torch
@@ -108,6 +108,7 @@ class LogitsModule(PackingModule):
         self.num_actions = num_actions(container, orientations, action_mode, num_candidates)
         self.env_shape = EnvShape(self.container, orientations, action_mode, self.num_actions, lookahead)
         self.planes = make_planes(container, orientations, action_mode, planes, side_range)
+        self.max_side = int(side_range[1]) if side_range is not None else None
         self.in_channels = 1 + 3 * lookahead + (self.planes.channels if self.planes is not None else 0)
         self.mask_mode = mask_mode
         self.mask_predictor = mask_predictor
@@ -119,7 +120,7 @@ class LogitsModule(PackingModule):
             self.out_keys.append("predicted_mask")
 
     def observe(self, td: TensorDictBase):
-        return prepare_observation(td, self.container, self.planes, self.action_mode)
+        return prepare_observation(td, self.container, self.planes, self.action_mode, self.max_side)
 
     def raw_logits(self, td: TensorDictBase, observation, train: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """Unmasked logits (N, A) and the flat embedding (N, E) of a flat tensordict."""
@@ -146,6 +147,16 @@ class LogitsModule(PackingModule):
                 out["predicted_mask"] = mask
         out["logits"] = masked_logits(raw, mask)
         return out
+
+
+def start_near_zero(*layers: nn.Module, gain: float = 0.01) -> None:
+    """Shrink the output layers of a logits head, so a fresh actor's logits are the prior's
+    (uniform without one) up to a small perturbation that still passes gradients back."""
+    with torch.no_grad():
+        for layer in layers:
+            layer.weight.mul_(gain)
+            if layer.bias is not None:
+                layer.bias.zero_()
 
 
 def make_actor(logits_module: LogitsModule) -> ProbabilisticActor:

@@ -49,6 +49,7 @@ from torch import nn
 from torch.nn import functional as F
 from torchrl.objectives import LossModule
 
+from binpack.modules.features import candidate_placement_features
 from binpack.modules.policy import logits_module_of
 
 
@@ -93,6 +94,11 @@ class PackingSACLoss(LossModule):
         tensordict = tensordict.reshape(-1)
         observation = self._observation(tensordict)
         following = self._observation(tensordict["next"])
+        if self.actor.action_mode == "candidates":  # once for every network reading these states
+            for states in (observation, following):
+                if "candidate_features" not in states.keys():
+                    states.set("candidate_features", candidate_placement_features(
+                        states["height_map"], states["candidates"], self.actor.container, self.actor.max_side))
         mask = observation["action_mask"]
         alpha = self.alpha
 

@@ -4,6 +4,7 @@ channels: [32, 64, 64]
 embedding: 256
 hidden: 128
 critic_hidden: 128
+shared_critic_encoder: false  # one encoder for both Q heads (about half the critic's cost)
 planes: [mask]              # grid mode: per-orientation placement planes for the encoders (mask, height,
                             # contact, waste); candidates carry their own features: set []
 prior_scale: 0.0            # candidates mode: + prior_scale * contact fraction (best fit's score) on the logits

@@ -7,3 +7,10 @@ envs: 16
 steps: 16
 total_frames: 100000        # the paper: 1,000 epochs of at most 100 steps
 init_frames: 2000           # transitions stored before the first SAC update
+# backend=ray only (binpack.distributed; the local backend ignores these):
+ray_address: null           # null: start a private local Ray instance; "auto": join the cluster of
+                            # `ray start` on this machine (or RAY_ADDRESS); "host:port": a head node
+ray_num_cpus: null          # CPUs of the local instance (null: workers * ray_cpus_per_worker)
+ray_cpus_per_worker: 1      # CPUs each collector actor reserves
+ray_gpus_per_worker: null   # GPU share of each actor when device=cuda (null: 1 / workers)
+ray_object_store_mb: 200    # object store of the local instance (the batches pass through it)

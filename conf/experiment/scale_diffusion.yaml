@@ -1,7 +1,7 @@
 # @package _global_
-# tuned + the diffusion chain used to act is the one trained through (DDIM, 5 steps).
+# scale + the diffusion actor's chain: act with the chain trained through (DDIM, 5 steps).
 defaults:
-  - tuned
+  - scale
 agent:
   diffusion:
     sampler: ddim

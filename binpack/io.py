@@ -1,0 +1,53 @@
+"""Atomic file writes: the one writer behind every result, checkpoint and sequence file.
+
+:func:`write_atomic` writes to a temporary file beside the target (``.<name>.<random>``) and
+renames it into place, so a reader never sees a half-written file and an interrupted write
+leaves the previous version (and no temporary file) behind.
+
+Example:
+    >>> import tempfile, pathlib
+    >>> folder = pathlib.Path(tempfile.mkdtemp())
+    >>> write_atomic(folder / "a" / "note.txt", "hello\\n").read_text()
+    'hello\\n'
+    >>> write_atomic(folder / "blob.bin", b"\\x00\\x01").read_bytes()
+    b'\\x00\\x01'
+    >>> write_atomic(folder / "made.txt", lambda temporary: temporary.write_text("by a writer")).read_text()
+    'by a writer'
+    >>> sorted(p.name for p in folder.iterdir())  # no temporary files left
+    ['a', 'blob.bin', 'made.txt']
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Callable, Union
+
+Content = Union[str, bytes, Callable[[Path], object]]
+
+
+def write_atomic(path: str | os.PathLike, content: Content) -> Path:
+    """Write ``content`` to ``path`` through a temporary file in the same folder, then rename.
+
+    ``content`` is text (written as UTF-8), bytes, or a callable that writes the file at the
+    temporary path it is given (``lambda temporary: torch.save(payload, temporary)``). The
+    folder is created when missing; the file gets mode 0644. Returns ``path``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    handle, name = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
+    temporary = Path(name)
+    try:
+        if callable(content):
+            os.close(handle)
+            content(temporary)
+        else:
+            with os.fdopen(handle, "wb") as stream:
+                stream.write(content.encode("utf-8") if isinstance(content, str) else bytes(content))
+        os.chmod(temporary, 0o644)
+        os.replace(temporary, path)
+    finally:
+        if temporary.exists():
+            temporary.unlink()
+    return path
