@@ -4,12 +4,12 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench bench-env bench-physics bench-agent clean
+.PHONY: install test demo bench bench-env bench-physics bench-agent bench-profile clean
 
 install: $(STAMP)
 
 # torch==2.13.0 first: the exact pin takes the CPU wheel on disk (a looser one downloads CUDA).
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml setup.py
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet torch==2.13.0
@@ -22,7 +22,7 @@ test: install
 demo: install
 	$(PY) -m binpack.demo
 
-bench: bench-env bench-physics bench-agent
+bench: bench-env bench-physics bench-agent bench-profile
 
 bench-env: install
 	$(PY) benchmarks/bench_env.py --out benchmarks/results/env.json
@@ -32,6 +32,9 @@ bench-physics: install
 
 bench-agent: install
 	$(PY) benchmarks/bench_agent.py --out benchmarks/results/agent.json
+
+bench-profile: install
+	$(PY) benchmarks/profile_training.py --out benchmarks/results/profile.json
 
 clean:
 	rm -rf $(VENV) outputs multirun .pytest_cache .hypothesis

@@ -103,13 +103,39 @@ def training(frames: int) -> list[dict]:
     return rows
 
 
+def replay_bytes_per_transition() -> dict:
+    """Bytes one stored transition takes in the replay storage of the tuned config (the
+    compact keys of :func:`binpack.factory.stored_transitions`), and 1,000,000 of them."""
+    from hydra import compose, initialize_config_dir
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from binpack.factory import make_agent, make_env, stored_transitions
+    from binpack.objectives import n_step_transitions
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["+experiment=scale_diffusion", "env=rs", "logger.wandb=false"])
+    env = make_env(cfg, batch_size=8)
+    actor, _ = make_agent(cfg, env)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        batch = env.rollout(4, actor, break_when_any_done=False)
+    stored = stored_transitions(n_step_transitions(batch, cfg.loss.n_steps, cfg.loss.gamma), env.container)
+    per_key = {"/".join(key if isinstance(key, tuple) else (key,)): value[0].numel() * value.element_size()
+               for key, value in stored.items(include_nested=True, leaves_only=True)}
+    total = sum(per_key.values())
+    return {"bytes_per_transition": total, "gib_per_million": total * 1e6 / 2**30, "per_key": per_key}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "agent.json")
     parser.add_argument("--decisions", type=int, default=500)
     parser.add_argument("--frames", type=int, default=200000)
     args = parser.parse_args()
-    results = {"machine": platform.platform(), "latency": latency(args.decisions), "training": training(args.frames)}
+    replay = replay_bytes_per_transition()
+    print(f"replay: {replay['bytes_per_transition']} bytes per transition, "
+          f"{replay['gib_per_million']:.2f} GiB per 1,000,000", flush=True)
+    results = {"machine": platform.platform(), "replay": replay, "latency": latency(args.decisions),
+               "training": training(args.frames)}
     write_atomic(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
 

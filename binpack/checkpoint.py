@@ -31,6 +31,7 @@ import torch
 from binpack.config import SHAPE_KEYS  # env keywords a policy's networks depend on: a mismatch cannot be evaluated
 from binpack.io import write_atomic
 from binpack.modules.policy import logits_module_of
+from binpack.modules.search import CriticLookahead
 
 FORMAT = "binpack-checkpoint/2"  # 2: actor weights are the logits module's; plain data only
 # what every checkpoint holds (each a mapping)
@@ -114,14 +115,25 @@ def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
             raise CheckpointError(f"{path}: built for {key}={want}, but the env has {key}={current[key]}")
 
 
-def policy_from_checkpoint(path, env, **overrides):
+SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed")
+
+
+def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):
     """The trained actor of a checkpoint, ready for ``env``. ``overrides`` replace fields of
-    the agent's ``diffusion`` block (e.g. ``sampler="ddim", sample_steps=5, guidance_scale=1``)."""
+    the agent's ``diffusion`` block (e.g. ``sampler="ddim", sample_steps=5, guidance_scale=1``).
+    ``search`` (``{"top_k": 2, "samples": 4}``) wraps actor and critic in decision-time search
+    (:class:`~binpack.modules.search.CriticLookahead`, with the reward scale and discount the
+    critic was trained with)."""
     from binpack.factory import agent_dims, build_agent
 
     payload = load_checkpoint(path)
     check_env_compatible(payload, env, path)
     agent = dict(payload["agent"])
+    if search is not None:
+        if not isinstance(search, dict) or set(search) - set(SEARCH_OPTIONS):
+            raise CheckpointError(f"search options must be a mapping of {list(SEARCH_OPTIONS)}, got {search!r}")
+        if agent.get("critic", "twin_q") != "twin_q":
+            raise CheckpointError(f"{path}: search needs a Q critic; this agent was trained with a state-value critic")
     if overrides:
         if agent.get("name") != "diffusion":
             raise CheckpointError(f"{path}: options {sorted(overrides)} apply to diffusion agents only")
@@ -142,6 +154,14 @@ def policy_from_checkpoint(path, env, **overrides):
             raise CheckpointError(f"{path}: its {name} weights do not fit its agent config ({problem})") from None
     actor.eval()
     critic.eval()
+    if search is not None:
+        trained = payload.get("config", {})
+        gamma = trained.get("loss", {}).get("gamma", 0.99)
+        try:
+            return CriticLookahead.from_env(env, actor, critic, reward_scale=payload["env"].get("reward_scale", 1.0),
+                                            gamma=gamma, **search).eval()
+        except ValueError as error:
+            raise CheckpointError(f"{path}: {error}") from None
     return actor
 
 

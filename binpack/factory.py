@@ -138,9 +138,7 @@ def make_advantage(cfg, critic):
     """TorchRL's ``GAE`` over the value network (``loss=ppo``)."""
     from torchrl.objectives.value import GAE
 
-    # deactivate_vmap: the networks index by data-dependent sizes (vmap refuses .item())
-    return GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic, average_gae=False,
-               deactivate_vmap=True)
+    return GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic, average_gae=False)
 
 
 def make_optimizers(cfg, loss) -> dict[str, torch.optim.Optimizer]:

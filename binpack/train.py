@@ -258,6 +258,10 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
                 if score > progress["best_validation"]:
                     progress["best_validation"] = score
                     save(run_dir / "best.pt")
+                    # the checkpoint records the new best too: a resume must not let a worse
+                    # validation overwrite best.pt
+                    save(run_dir / "checkpoint.pt")
+                    last_checkpoint = (progress["updates"], time.perf_counter())
                 log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
                          progress["best_validation"])
             updates_since, time_since = progress["updates"] - last_checkpoint[0], time.perf_counter() - last_checkpoint[1]

@@ -51,8 +51,7 @@ def main():
     steps = 32  # per env and batch
     collector = Collector(env, actor, frames_per_batch=steps * args.envs, total_frames=args.frames,
                           auto_register_policy_transforms=False)
-    # deactivate_vmap: in candidates mode binpack's networks use data-dependent sizes (vmap refuses)
-    advantage = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=True, deactivate_vmap=True)
+    advantage = GAE(gamma=0.99, lmbda=0.95, value_network=critic, average_gae=True)
     loss = ClipPPOLoss(actor, critic, clip_epsilon=0.2, entropy_coeff=0.01, critic_coeff=1.0)
     buffer = TensorDictReplayBuffer(storage=LazyTensorStorage(steps * args.envs),
                                     sampler=SamplerWithoutReplacement(), batch_size=128)

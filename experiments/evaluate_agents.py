@@ -3,8 +3,9 @@
 For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/best.pt``):
 export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/<name>.pt``
 for the six shipped ones (``paper-*``, ``zhao-*``), then evaluate it through the harness with
-the chain it was trained with and, for diffusion agents, also DDPM over all T = 100 steps (the
-paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``;
+the chain it was trained with, with decision-time critic search
+(:class:`binpack.modules.search.CriticLookahead`) and, for diffusion agents, also DDPM over all
+T = 100 steps (the paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``;
 a later call with other ``--variants`` adds to a run's file rather than replacing it.
 
     python experiments/evaluate_agents.py [--only paper-rs ...] [--num 2000] [--variants "DDPM T=100" ...]
@@ -22,7 +23,9 @@ VARIANTS = {
     "trained chain": {},
     "DDPM T=100": {"sampler": "ddpm"},
     "best of 8": {"best_of": 8},
+    "critic search": {"search": {"top_k": 3, "samples": 4, "next_candidates": 16}},
 }
+DIFFUSION_ONLY = ("DDPM T=100", "best of 8")
 
 
 def main() -> None:
@@ -51,7 +54,9 @@ def main() -> None:
         dataset = trained["config"]["env"]["dataset"]
         preset = env_preset(dataset)
         env = trained_env(env_kwargs(preset), str(policy))
-        chosen = args.variants if trained["agent"]["name"] == "diffusion" else ["trained chain"]
+        chosen = [v for v in args.variants if trained["agent"]["name"] == "diffusion" or v not in DIFFUSION_ONLY]
+        if trained["agent"].get("critic") == "value":  # search backs up a Q critic
+            chosen = [v for v in chosen if v != "critic search"]
         file = out / f"{name}.json"
         earlier = json.loads(file.read_text()) if file.exists() else {}
         earlier = earlier["variants"] if earlier.get("progress") == trained.get("progress") else {}

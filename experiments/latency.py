@@ -53,7 +53,8 @@ def main() -> None:
     parser.add_argument("--decisions", type=int, default=300)
     parser.add_argument("--out", type=Path, default=RESULTS / "latency.json")
     args = parser.parse_args()
-    measured = {}
+    # entries whose policies are gone (the previous agents, results/agents_v1) keep their measurement
+    measured = json.loads(args.out.read_text())["latency"] if args.out.exists() else {}
     for key, (spec, env_config, data, options) in entries().items():
         spec_path = ROOT / spec
         if spec.endswith(".pt") and not spec_path.exists():

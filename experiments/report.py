@@ -51,33 +51,37 @@ def heuristic_rows(setting: str, label: str = "") -> list[str]:
             for name, per in table.items()]
 
 
-def agent(run: str, variant: str) -> dict | None:
-    path = RESULTS / "agents" / f"{run}.json"
+def agent(run: str, variant: str, folder: str = "agents") -> dict | None:
+    path = RESULTS / folder / f"{run}.json"
     if not path.exists():
         return None
     return json.loads(path.read_text())["variants"].get(variant)
 
 
-def agent_row(label: str, runs: dict[str, str], variant: str) -> str | None:
-    cells = [agent(runs[d], variant) if d in runs else None for d in DATASETS]
+def agent_row(label: str, runs: dict[str, str], variant: str, folder: str = "agents") -> str | None:
+    cells = [agent(runs[d], variant, folder) if d in runs else None for d in DATASETS]
     if all(c is None for c in cells):
         return None
-    keys = [f"agents/{runs.get(d)}/{variant}" for d in DATASETS]
+    keys = [f"{folder}/{runs.get(d)}/{variant}" for d in DATASETS]
     return f"| {label} | " + " | ".join(cell(c, k) for c, k in zip(cells, keys)) + " |"
 
 
 def paper_table() -> str:
     rows = heuristic_rows("paper")
     diffusion = {d: f"paper-{d}" for d in DATASETS}
-    categorical = {d: f"categorical-paper-{d}" for d in DATASETS}
-    for label, runs, variant in (
-        ("**categorical actor** (tuned)", categorical, "trained chain"),
-        ("**diffusion actor**, DDIM 5 steps (tuned)", diffusion, "trained chain"),
-        ("**diffusion actor**, DDPM T = 100 (tuned)", diffusion, "DDPM T=100"),
-        ("**diffusion actor**, DDIM 5, critic best of 8 (tuned)", diffusion, "best of 8"),
-        ("diffusion actor, Table II defaults (grid, DDPM T = 100)", {"rs": "tableII-paper-rs"}, "trained chain"),
+    for label, runs, variant, folder in (
+        ("**diffusion actor**, SAC at scale, DDIM 5 steps", diffusion, "trained chain", "agents"),
+        ("**diffusion actor**, SAC at scale, DDPM T = 100", diffusion, "DDPM T=100", "agents"),
+        ("**diffusion actor**, SAC at scale, critic best of 8", diffusion, "best of 8", "agents"),
+        ("**categorical actor**, SAC at scale", {"rs": "categorical-paper-rs"}, "trained chain", "agents"),
+        ("categorical actor, PPO at scale", {"rs": "ppo-paper-rs"}, "trained chain", "agents"),
+        ("previous diffusion agents (40k frames, DDIM 5)", diffusion, "trained chain", "agents_v1"),
+        ("previous categorical agents (40k frames)", {d: f"categorical-paper-{d}" for d in DATASETS}, "trained chain",
+         "agents_v1"),
+        ("previous Table II defaults (grid, DDPM T = 100, 40k frames)", {"rs": "tableII-paper-rs"}, "trained chain",
+         "agents_v1"),
     ):
-        row = agent_row(label, runs, variant)
+        row = agent_row(label, runs, variant, folder)
         if row:
             rows.append(row)
     rows += [f"| {name} *(published)* | " + " | ".join(published_cell(per[d]) for d in DATASETS) + " |"
@@ -90,19 +94,41 @@ def zhao_table() -> str:
     for orientations, setting in ((1, "zhao"), (2, "zhao2")):
         suffix = f" ({orientations} or.)"
         rows += heuristic_rows(setting, suffix)
-        row = agent_row(f"**diffusion actor**, DDIM 5 (tuned){suffix}", {d: f"{setting}-{d}" for d in DATASETS},
-                        "trained chain")
-        if row:
-            rows.append(row)
+        runs = {d: f"{setting}-{d}" for d in DATASETS}
+        for label, folder in (("**diffusion actor**, SAC at scale", "agents"),
+                              ("previous diffusion agents (DDIM 5)", "agents_v1")):
+            row = agent_row(f"{label}{suffix}", runs, "trained chain", folder)
+            if row:
+                rows.append(row)
         rows.append(f"| Zhao et al. 2021{suffix} *(published)* | "
                     + " | ".join(published_cell(ZHAO_2021[orientations][d]) for d in DATASETS) + " |")
     return HEADER + "\n".join(rows) + "\n"
 
 
+SEEDS = {"seed 0": "paper-rs", "seed 1": "paper-rs-seed1", "seed 2": "paper-rs-seed2"}
+
+
+def seeds_table() -> str:
+    """The RS paper-setting diffusion agent over training seeds: test utilisation and spread."""
+    found = {label: agent(run, "trained chain") for label, run in SEEDS.items()}
+    found = {label: summary for label, summary in found.items() if summary is not None}
+    if not found:
+        return "| seed | RS utilisation |\n|---|---|\n"
+    lines = ["| seed | RS utilisation (2,000 test sequences) | #items |", "|---|---|---|"]
+    values = []
+    for label, summary in found.items():
+        values.append(100 * summary["utilization_mean"])
+        lines.append(f"| {label} | {values[-1]:.1f}% | {summary['items_mean']:.1f} |")
+    mean = sum(values) / len(values)
+    spread = (sum((v - mean) ** 2 for v in values) / max(len(values) - 1, 1)) ** 0.5
+    lines.append(f"| mean ± std over {len(values)} seeds | {mean:.1f}% ± {spread:.1f} | |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     text = README.read_text()
     physics = RESULTS / "physics" / "table.md"
-    tables = [("paper", paper_table()), ("zhao", zhao_table())]
+    tables = [("paper", paper_table()), ("zhao", zhao_table()), ("seeds", seeds_table())]
     if physics.exists():
         tables.append(("physics", physics.read_text()))
     for name, table in tables:

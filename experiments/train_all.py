@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import time
@@ -21,31 +22,31 @@ SETTINGS = {
     "zhao": ["env.orientations=1", "env.support=zhao"],
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
-FRAMES = {"paper": 40000, "zhao": 60000, "zhao2": 20000}
+FRAMES = 3_000_000  # about an hour per run with two runs sharing the 2 cores
+ZHAO2_FRAMES = 2_000_000
 
 
 def runs() -> dict[str, list[str]]:
+    """Every run of the report, in the order they are trained (the shipped agents first)."""
     table = {}
-    for setting in ("paper", "zhao", "zhao2"):
+    diffusion = ["+experiment=scale_diffusion", "agent=diffusion"]
+    for setting in ("paper", "zhao"):
         for dataset in ("rs", "cut1", "cut2"):
-            table[f"{setting}-{dataset}"] = [
-                "+experiment=tuned_diffusion", "agent=diffusion", f"env={dataset}", *SETTINGS[setting],
-                f"collector.total_frames={FRAMES[setting]}",
-            ]
-    # the paper's Table II configuration as it stands (grid actions, DDPM with T = 100), same budget
-    table["tableII-paper-rs"] = ["agent=diffusion", "env=rs", *SETTINGS["paper"],
-                                 f"collector.total_frames={FRAMES['paper']}"]
+            table[f"{setting}-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS[setting]]
+    table["categorical-paper-rs"] = ["+experiment=scale", "agent=categorical", "env=rs", *SETTINGS["paper"]]
+    for seed in (1, 2):
+        table[f"paper-rs-seed{seed}"] = [*diffusion, "env=rs", *SETTINGS["paper"], f"seed={seed}"]
+    table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
-        table[f"categorical-paper-{dataset}"] = [
-            "+experiment=tuned", "agent=categorical", f"env={dataset}", *SETTINGS["paper"],
-            f"collector.total_frames={FRAMES['paper']}",
-        ]
-    return table
+        table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
+    return {name: [*overrides, f"collector.total_frames={ZHAO2_FRAMES if name.startswith('zhao2') else FRAMES}"]
+            for name, overrides in table.items()}
 
 
 def command(name: str, overrides: list[str]) -> list[str]:
-    return [sys.executable, "-m", "binpack.train", *overrides, "threads=1", "validation.every_frames=5000",
-            "validation.num_sequences=100", f"logger.group={name}", f"hydra.run.dir=outputs/runs/{name}"]
+    return [sys.executable, "-m", "binpack.train", *overrides, "threads=1", "progress_bar=false",
+            "validation.every_frames=200000", "validation.num_sequences=200", f"logger.group={name}",
+            f"hydra.run.dir=outputs/runs/{name}"]
 
 
 def finished(name: str, overrides: list[str]) -> bool:
@@ -66,10 +67,11 @@ def main() -> None:
     while queue or running:
         while queue and len(running) < args.parallel:
             name, overrides = queue.pop(0)
-            log = open(ROOT / "outputs" / "runs" / f"{name}.log", "w")
+            (ROOT / "outputs" / "runs").mkdir(parents=True, exist_ok=True)
+            log = open(ROOT / "outputs" / "runs" / f"{name}.log", "a")
             env = {"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
             running.append((name, subprocess.Popen(command(name, overrides), cwd=ROOT, stdout=log, stderr=log,
-                                                   env={**__import__("os").environ, **env})))
+                                                   env={**os.environ, **env})))
             print(f"started {name}", flush=True)
         time.sleep(10)
         for name, process in list(running):

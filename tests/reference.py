@@ -70,6 +70,24 @@ def resting_height(hmap, x, y, lx, ly):
     return max(hmap[i][j] for i, j in footprint_cells(x, y, lx, ly))
 
 
+def contact_area_reference(hmap, container, x, y, lx, ly, lz):
+    """Unit faces of a box (lx, ly, lz) placed at (x, y), resting at the max height under it,
+    touching the floor, walls or columns below and beside it: footprint cells at the resting
+    height, plus for each cell beside the box the overlap of [z, z + lz) with that column
+    [0, h) (walls are columns of height H)."""
+    L, W, H = container
+    z = resting_height(hmap, x, y, lx, ly)
+    bottom = sum(1 for i, j in footprint_cells(x, y, lx, ly) if hmap[i][j] == z)
+
+    def column(i, j):
+        return H if not (0 <= i < L and 0 <= j < W) else hmap[i][j]
+
+    beside = [(x - 1, j) for j in range(y, y + ly)] + [(x + lx, j) for j in range(y, y + ly)]
+    beside += [(i, y - 1) for i in range(x, x + lx)] + [(i, y + ly) for i in range(x, x + lx)]
+    sides = sum(max(0, min(column(i, j), z + lz) - z) for i, j in beside)
+    return bottom + sides
+
+
 def support_ok(hmap, x, y, lx, ly, z, support, support_params=None):
     """Spec "Feasibility" step 4: the support rule for a footprint resting at z."""
     params = _params(support_params)

@@ -115,7 +115,7 @@ def test_actors_are_what_torchrl_losses_expect():
     assert all(torch.isfinite(v).all() for v in sac(rollout.reshape(-1)).values())
 
     value = ValueNetwork(**shape)
-    batch = GAE(gamma=0.99, lmbda=0.95, value_network=value)(rollout)
+    batch = GAE(gamma=0.99, lmbda=0.95, value_network=value)(rollout)  # vmapped by TorchRL
     ppo = ClipPPOLoss(actor, value)
     terms = ppo(batch.reshape(-1))
     assert torch.isfinite(terms["loss_objective"]) and torch.isfinite(terms["loss_critic"])
@@ -125,6 +125,18 @@ def test_actors_are_what_torchrl_losses_expect():
     chosen = qvalue(env.reset())["action"]
     assert chosen.shape == (4,)
     assert torch.isfinite(DQNLoss(qvalue, action_space="categorical")(rollout.reshape(-1))["loss"])
+
+
+def test_gae_vmaps_over_candidate_networks():
+    """TorchRL's GAE vmaps the value network: no data-dependent sizes (.item()) inside."""
+    from torchrl.objectives.value import GAE
+
+    env = PackingEnv(batch_size=4, items="cut2", orientations=2, action_mode="candidates", num_candidates=16)
+    shape = dict(container=(10, 10, 10), orientations=2, action_mode="candidates", num_candidates=16, **SMALL)
+    with torch.no_grad():
+        rollout = env.rollout(12, make_actor(CategoricalLogits(**shape)), break_when_any_done=False)
+        batch = GAE(gamma=0.99, lmbda=0.95, value_network=ValueNetwork(**shape))(rollout)
+    assert torch.isfinite(batch["advantage"]).all()
 
 
 def test_deterministic_chain_is_reproducible_and_random_chain_varies():

@@ -215,3 +215,26 @@ def test_unknown_heuristic_fails_clearly():
     env = PackingEnv()
     with pytest.raises(ValueError, match="unknown heuristic 'best'"):
         make_heuristic("best", env)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.data())
+def test_contact_area_matches_the_reference_at_every_placement(data):
+    """The cumulative-sum contact kernel against the per-cell reference, every in-bounds
+    placement of random height maps (walls, neighbours, boxes taller and lower than the box)."""
+    from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
+    from binpack.heuristics.base import Placements
+    from binpack.heuristics.grid import contact_area
+    from reference import contact_area_reference
+
+    L, W, H = data.draw(st.integers(2, 7)), data.draw(st.integers(2, 7)), data.draw(st.integers(2, 8))
+    hmap = [[data.draw(st.integers(0, H)) for _ in range(W)] for _ in range(L)]
+    item = [data.draw(st.integers(1, max(1, min(L, W, H)))) for _ in range(3)]
+    sizes = oriented_sizes(torch.tensor([item]), 6)
+    height_map = torch.tensor([hmap])
+    _, z = FeasibilityKernel((L, W, H), 6, "none", side_range=(1, max(L, W, H)))(height_map, sizes)
+    contact = contact_area(Placements(height_map, sizes, z.long(), z <= H, (L, W, H)))
+    for o, (lx, ly, lz) in enumerate(sizes[0].tolist()):
+        for x in range(L - lx + 1):
+            for y in range(W - ly + 1):
+                assert contact[0, o, x, y] == contact_area_reference(hmap, (L, W, H), x, y, lx, ly, lz)

@@ -4,7 +4,7 @@ Example:
     >>> from binpack.envs import PackingEnv
     >>> from binpack.heuristics import HEURISTICS, make_heuristic
     >>> sorted(HEURISTICS)
-    ['best_fit', 'boundary_rule', 'dbl', 'first_fit', 'hm', 'lsah', 'macs', 'online_bph', 'random']
+    ['best_fit', 'boundary_rule', 'dbl', 'first_fit', 'hm', 'lookahead', 'lsah', 'macs', 'online_bph', 'random']
     >>> env = PackingEnv(batch_size=4, items="cut2", orientations=2, support="zhao")
     >>> make_heuristic("online_bph", env)(env.reset())["action"].shape
     torch.Size([4])
@@ -15,6 +15,7 @@ import inspect
 from binpack.heuristics.base import Heuristic, Placements, item_types_of
 from binpack.heuristics.ems import LSAH, MACS, BoundaryRule, OnlineBPH, Spaces, empty_maximal_spaces
 from binpack.heuristics.grid import BestFit, DeepestBottomLeft, FirstFit, HeightMapMinimization, RandomFeasible
+from binpack.heuristics.lookahead import LookaheadBestFit
 
 HEURISTICS = {
     cls.name: cls
@@ -28,6 +29,7 @@ HEURISTICS = {
         BestFit,
         FirstFit,
         RandomFeasible,
+        LookaheadBestFit,
     )
 }
 
@@ -66,6 +68,7 @@ def heuristic_options(name: str) -> tuple[str, ...]:
 __all__ = [
     "HEURISTICS",
     "LSAH",
+    "LookaheadBestFit",
     "MACS",
     "BestFit",
     "BoundaryRule",

@@ -11,6 +11,7 @@ Example:
 from __future__ import annotations
 
 import torch
+from torch.nn import functional as F
 
 from binpack.heuristics.base import Heuristic, Placements
 
@@ -42,28 +43,58 @@ def contact_area(p: Placements) -> torch.Tensor:
     """Unit faces of the placed box touching the floor, walls or boxes below and beside it.
 
     Bottom: footprint cells at the resting height (all of them on the floor). Sides: for each
-    neighbouring column, the overlap of [z, z + lz) with [0, column height) (walls count as
-    columns of height H). Columns are assumed solid, as the height map cannot show overhangs.
+    neighbouring column of height h, the overlap of [z, z + lz) with [0, h), which is
+    min(h, z + lz) - min(h, z) (walls count as columns of height H). Columns are assumed solid,
+    as the height map cannot show overhangs. Defined for placements inside the container.
+
+    How it is fast: both parts are window sums of per-threshold planes -- the cells equal to
+    each height v for the bottom, min(h, t) for each threshold t for the sides -- read from
+    cumulative sums with a few gathers per placement, instead of a pass per footprint cell
+    (the loop form is ``contact_area_reference`` in ``tests/reference.py``).
     """
     n, L, W = p.height_map.shape
     H = p.container[2]
-    padded = torch.full((n, L + 2, W + 2), H, dtype=torch.long, device=p.z.device)
-    padded[:, 1:-1, 1:-1] = p.height_map
-    x, y, z = p.grid("x"), p.grid("y"), p.z
+    device = p.z.device
+    heights = p.height_map.long()
+    levels = torch.arange(H + 1, device=device).view(1, -1, 1, 1)
+    # rows vary along x (…, L, 1), columns along y (…, 1, W): index sums stay small until the end
+    x, y = p.grid("x"), p.grid("y")
     lx, ly, lz = p.lx, p.ly, p.lz
-    shape = p.shape
-    max_side = int(p.sizes[..., :2].max())
-    contact = torch.zeros(shape, dtype=torch.long, device=z.device)
-    for d in range(max_side):
-        along_y, along_x = d < ly, d < lx
-        for dx in range(max_side):
-            inside = along_y & (dx < lx)
-            contact += inside * (lookup(padded, x + 1 + dx, y + 1 + d, shape) == z)
-        for column in (x, x + lx + 1):
-            contact += along_y * (lookup(padded, column, y + 1 + d, shape) - z).clamp(min=0).minimum(lz)
-        for row in (y, y + ly + 1):
-            contact += along_x * (lookup(padded, x + 1 + d, row, shape) - z).clamp(min=0).minimum(lz)
-    return contact
+    z = p.z.clamp(0, H)
+    top = (z + lz).clamp(max=H)
+
+    def reader(table: torch.Tensor):
+        """table[n, level, row, col] for level (N, O, L, W), row (…, L, 1), col (…, 1, W)."""
+        _, levels_, rows, cols = table.shape
+        flat = table.reshape(n, -1)
+        offsets = {}
+
+        def read(level: torch.Tensor, row: torch.Tensor, col: torch.Tensor) -> torch.Tensor:
+            key = id(level)
+            if key not in offsets:
+                offsets[key] = level * (rows * cols)
+            index = offsets[key] + row.clamp(0, rows - 1) * cols + col.clamp(0, cols - 1)
+            return flat.gather(1, index.reshape(n, -1)).view(index.shape)
+
+        return read
+
+    x1, y1 = x + lx, y + ly
+    # bottom: cells at height z in the footprint, from the integral image of (h == v) planes
+    equal = reader(F.pad((heights.unsqueeze(1) == levels).int().cumsum(2).cumsum(3), (1, 0, 1, 0)))
+    bottom = equal(z, x1, y1) - equal(z, x, y1) - equal(z, x1, y) + equal(z, x, y)
+    # sides: sums of min(h, t) along the four neighbouring strips (walls at H), t = z + lz and z
+    clamped = torch.minimum(F.pad(heights, (1, 1, 1, 1), value=H).unsqueeze(1), levels)
+    along_y = reader(F.pad(clamped.cumsum(3), (1, 0)))  # [.., row, j] = sum of columns < j
+    along_x = reader(F.pad(clamped.cumsum(2), (0, 0, 1, 0)))  # [.., i, col] = sum of rows < i
+    sides = 0
+    for level, sign in ((top, 1), (z, -1)):
+        strips = 0
+        for row in (x, x1 + 1):  # the columns before and after the box in x, over its y extent
+            strips = strips + along_y(level, row, y1 + 1) - along_y(level, row, y + 1)
+        for col in (y, y1 + 1):  # the rows before and after it in y, over its x extent
+            strips = strips + along_x(level, x1 + 1, col) - along_x(level, x + 1, col)
+        sides = sides + sign * strips
+    return (bottom + sides).long()
 
 
 class DeepestBottomLeft(Heuristic):

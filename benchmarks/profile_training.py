@@ -1,0 +1,83 @@
+"""Where the training loop's time goes, and what the network choices of the tuned config buy.
+
+Trains ``+experiment=scale_diffusion`` on RS for ``--frames`` frames (one process, both cores,
+validation off) three ways, from the networks the loop started with to the shipped ones, and
+profiles the last one with cProfile (the top entries by own time):
+
+* ``wide``: encoder (16, 32, 32), denoiser width 64, two critics with their own encoders, critic
+  width 128;
+* ``shared critic``: the same with one encoder for both critic heads, critic width 64;
+* ``tuned``: encoder (16, 32), denoiser width 32, shared critic encoder, critic width 64 (the
+  ``scale`` config).
+
+    python benchmarks/profile_training.py --out benchmarks/results/profile.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import io
+import json
+import platform
+import pstats
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+VARIANTS = {
+    "wide": ["agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=128",
+             "agent.shared_critic_encoder=false"],
+    "shared critic": ["agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=64"],
+    "tuned": [],
+}
+
+
+def run(frames: int, overrides: list[str], profile: bool) -> dict:
+    from hydra import compose, initialize_config_dir
+
+    from binpack.train import train
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
+        cfg = compose("train", overrides=["+experiment=scale_diffusion", "env=rs", "logger.wandb=false",
+                                          "progress_bar=false", "threads=2", "validation.every_frames=1000000000",
+                                          "validation.num_sequences=10", f"collector.total_frames={frames}",
+                                          *overrides])
+    profiler = cProfile.Profile() if profile else None
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        if profiler:
+            profiler.enable()
+        progress = train(cfg, Path(folder))
+        if profiler:
+            profiler.disable()
+        wall = time.perf_counter() - start
+    row = {"overrides": overrides, "frames": progress["frames"], "updates": progress["updates"],
+           "wall_s": wall, "frames_per_s": progress["frames"] / wall, "sampled_per_s": progress["sampled"] / wall}
+    if profiler:
+        stream = io.StringIO()
+        pstats.Stats(profiler, stream=stream).sort_stats("tottime").print_stats(15)
+        row["profile_top"] = [line for line in stream.getvalue().splitlines() if line.strip()][-16:]
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "profile.json")
+    parser.add_argument("--frames", type=int, default=100000)
+    args = parser.parse_args()
+    from binpack.io import write_atomic
+
+    results = {"machine": platform.platform(), "frames": args.frames, "variants": {}}
+    for name, overrides in VARIANTS.items():
+        results["variants"][name] = run(args.frames, overrides, profile=name == "tuned")
+        row = results["variants"][name]
+        print(f"{name:14s} {row['frames_per_s']:6.0f} frames/s  {row['sampled_per_s']:6.0f} sampled/s", flush=True)
+    print("\n".join(results["variants"]["tuned"]["profile_top"]))
+    write_atomic(args.out, json.dumps(results, indent=2) + "\n")
+    print(f"wrote {args.out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,115 @@
+"""Decision-time search: the actor proposes, one expectimax step over the next item decides.
+
+:class:`CriticLookahead` wraps a trained actor and its twin critic. For each state the actor's
+``top_k`` candidates are expanded exactly: the afterstate height map (the env's own update),
+then for each of ``samples`` probe items (a fixed, seeded draw from the item distribution: the
+search is online, it never sees the real next item) the env's candidate set for that item (its
+first ``next_candidates`` in the env's ranking) is built with the env's kernels and valued by
+the critic, ``max_a' min(Q1, Q2)(s', a')`` (0 where the item fits nowhere: the episode would
+end). The chosen candidate maximises
+
+    reward(a) + gamma * mean over probes of that value,
+
+the critic's own one-step backup with the transition computed instead of predicted. Candidates
+mode only; deterministic (the same decision for a state whatever the batch).
+
+Example:
+    >>> import torch
+    >>> from binpack.envs import PackingEnv
+    >>> from binpack.modules import CategoricalLogits, TwinQCritic, make_actor
+    >>> env = PackingEnv(batch_size=2, items="rs", action_mode="candidates", num_candidates=16)
+    >>> shape = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=16,
+    ...              channels=(8,), embedding=16, side_range=(2, 5))
+    >>> search = CriticLookahead.from_env(env, make_actor(CategoricalLogits(**shape)), TwinQCritic(**shape))
+    >>> td = search(env.reset())
+    >>> bool(td["action_mask"].gather(1, td["action"].unsqueeze(1)).all())
+    True
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torch import nn
+
+from binpack.batched import PackingModule
+from binpack.envs.candidates import rank_candidates
+from binpack.envs.geometry import FeasibilityKernel, oriented_sizes, place_boxes
+from binpack.modules.policy import logits_module_of
+
+
+class CriticLookahead(PackingModule):
+    """See the module docstring. ``actor``: a binpack actor (or its logits module);
+    ``critic``: its :class:`~binpack.modules.TwinQCritic`; ``item_types`` (T, 3): the sizes
+    the source emits; ``support``, ``support_params``: the env's rule; ``reward_scale`` and
+    ``gamma``: those the critic was trained with."""
+
+    def __init__(
+        self,
+        actor: nn.Module,
+        critic: nn.Module,
+        item_types: torch.Tensor,
+        support: str,
+        support_params=None,
+        reward_scale: float = 1.0,
+        gamma: float = 0.99,
+        top_k: int = 3,
+        samples: int = 4,
+        next_candidates: int | None = None,
+        seed: int = 0,
+    ) -> None:
+        super().__init__()
+        self.logits = logits_module_of(actor)
+        if self.logits.action_mode != "candidates":
+            raise ValueError("CriticLookahead needs candidates actions")
+        if self.logits.env_shape.lookahead != 1:
+            raise ValueError("CriticLookahead values single-item states (lookahead 1)")
+        self.critic = critic
+        self.env_shape = self.logits.env_shape
+        self.container = self.logits.container
+        self.orientations = self.logits.orientations
+        self.num_candidates = self.logits.num_actions
+        self.next_candidates = next_candidates or self.num_candidates
+        side_range = (1, self.logits.max_side or max(self.container))
+        self.kernel = FeasibilityKernel(self.container, self.orientations, support, support_params, side_range)
+        self.reward_scale, self.gamma, self.top_k = float(reward_scale), float(gamma), top_k
+        generator = torch.Generator().manual_seed(seed)
+        draw = torch.randperm(len(item_types), generator=generator)[:samples]
+        self.register_buffer("probes", item_types[draw].long().clone(), persistent=False)
+        self.in_keys = ["height_map", "items", "action_mask", "candidates"]
+        self.out_keys = ["action"]
+
+    @classmethod
+    def from_env(cls, env, actor, critic, reward_scale: float | None = None, **options) -> "CriticLookahead":
+        from binpack.heuristics.base import item_types_of
+
+        return cls(actor, critic, item_types_of(env.source), env.support, env.support_params,
+                   env.reward_scale if reward_scale is None else reward_scale, **options)
+
+    def next_state_values(self, height_maps: torch.Tensor, items: torch.Tensor) -> torch.Tensor:
+        """(n,) max over the env's candidates of the twin-min Q of item ``items[i]`` in
+        ``height_maps[i]`` (0 where it fits nowhere)."""
+        sizes = oriented_sizes(items, self.orientations)
+        mask, z = self.kernel(height_maps, sizes)
+        features, valid, _ = rank_candidates(mask, z, sizes, height_maps, self.next_candidates)
+        states = TensorDict({"height_map": height_maps, "items": items.unsqueeze(1), "candidates": features,
+                             "action_mask": valid | ~valid.any(1, keepdim=True)}, batch_size=[len(items)])
+        q = self.critic.q_values(states).min(1).values
+        best = q.masked_fill(~valid, -torch.inf).amax(1)
+        return torch.where(valid.any(1), best, 0.0)
+
+    def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+        n = td.shape[0]
+        logits = self.logits.compute(td)["logits"]
+        k = min(self.top_k, logits.shape[1])
+        _, chosen = logits.topk(k, 1)
+        feasible = td["action_mask"].gather(1, chosen)
+        box = td["candidates"].long().gather(1, chosen.unsqueeze(-1).expand(-1, -1, 6)).reshape(-1, 6)
+        x, y, z, lx, ly, lz = box.unbind(-1)
+        after = place_boxes(td["height_map"].long().repeat_interleave(k, 0), x, y, lx, ly, z + lz)
+        m = len(self.probes)
+        values = self.next_state_values(after.repeat_interleave(m, 0), self.probes.repeat(n * k, 1))
+        volume = (lx * ly * lz).float().view(n, k) / float(torch.tensor(self.container).prod())
+        backup = self.reward_scale * volume + self.gamma * values.view(n, k, m).mean(-1)
+        backup = torch.where(feasible, backup, -torch.inf)
+        return {"action": chosen.gather(1, backup.argmax(1, keepdim=True)).squeeze(1)}

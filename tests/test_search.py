@@ -1,0 +1,85 @@
+"""Decision-time search (binpack.modules.search.CriticLookahead)."""
+
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from binpack.envs import PackingEnv
+from binpack.modules import CategoricalLogits, TwinQCritic, make_actor
+from binpack.modules.search import CriticLookahead
+
+SHAPE = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=16,
+             channels=(8,), embedding=16, side_range=(2, 5))
+
+
+def setup(batch=24):
+    torch.manual_seed(0)
+    env = PackingEnv(batch_size=batch, items="rs", action_mode="candidates", num_candidates=16, seed=2)
+    actor, critic = make_actor(CategoricalLogits(**SHAPE)), TwinQCritic(**SHAPE)
+    for parameter in critic.parameters():  # a critic with opinions: decisions differ from the actor's
+        torch.nn.init.normal_(parameter, std=0.3)
+    td = env.reset()
+    for _ in range(4):
+        td = env.step(env.rand_action(td))["next"]
+    return env, actor, critic, td
+
+
+def test_search_acts_feasibly_and_top_1_is_the_actor():
+    env, actor, critic, td = setup()
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        chosen = CriticLookahead.from_env(env, actor, critic, top_k=4)(td.clone())["action"]
+        alone = CriticLookahead.from_env(env, actor, critic, top_k=1)(td.clone())["action"]
+        greedy = actor(td.clone())["action"]
+    assert td["action_mask"].gather(1, chosen.unsqueeze(1)).all()
+
+    def boxes(action):  # identical candidates (a cube's orientations) tie: compare what is placed
+        return td["candidates"].gather(1, action.view(-1, 1, 1).expand(-1, 1, 6))
+
+    assert torch.equal(boxes(alone), boxes(greedy))
+    assert not torch.equal(boxes(chosen), boxes(greedy))  # the lookahead changes decisions
+
+
+def test_search_is_deterministic_and_independent_of_the_batch():
+    env, actor, critic, td = setup()
+    search = CriticLookahead.from_env(env, actor, critic, top_k=3, samples=4)
+    with torch.no_grad():
+        together = search(td.clone())["action"]
+        one_by_one = torch.cat([search(td[i:i + 1].clone())["action"] for i in range(td.shape[0])])
+    assert torch.equal(together, one_by_one)
+
+
+def test_search_backs_up_reward_and_the_critic_over_probe_items():
+    """The chosen candidate maximises reward + gamma * mean over probes of max Q at the
+    afterstate, recomputed here one candidate at a time from the env's own kernels."""
+    from binpack.envs.candidates import rank_candidates
+    from binpack.envs.geometry import oriented_sizes, place_boxes
+
+    env, actor, critic, td = setup(batch=6)
+    search = CriticLookahead.from_env(env, actor, critic, reward_scale=10.0, gamma=0.5, top_k=16, samples=3)
+    with torch.no_grad():
+        chosen = search(td.clone())["action"]
+        for n in range(td.shape[0]):
+            best_value, chosen_value = -float("inf"), None
+            for k in range(16):
+                if not td["action_mask"][n, k] or td["candidates"][n, k, 3] == 0:
+                    continue
+                x, y, z, lx, ly, lz = td["candidates"][n, k].tolist()
+                after = place_boxes(td["height_map"][n:n + 1], *(torch.tensor([v]) for v in (x, y, lx, ly, z + lz)))
+                values = []
+                for probe in search.probes:
+                    sizes = oriented_sizes(probe.view(1, 3), 6)
+                    mask, zz = search.kernel(after, sizes)
+                    features, valid, _ = rank_candidates(mask, zz, sizes, after, 16)
+                    if not valid.any():
+                        values.append(0.0)
+                        continue
+                    state = {"height_map": after, "items": probe.view(1, 1, 3), "candidates": features,
+                             "action_mask": valid}
+                    from tensordict import TensorDict
+
+                    q = critic.q_values(TensorDict(state, batch_size=[1])).min(1).values[0]
+                    values.append(float(q[valid[0]].max()))
+                value = 10.0 * lx * ly * lz / 1000 + 0.5 * sum(values) / len(values)
+                best_value = max(best_value, value)
+                if k == int(chosen[n]):
+                    chosen_value = value
+            assert abs(chosen_value - best_value) < 1e-4, n  # ties between identical candidates may go either way
