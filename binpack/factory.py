@@ -121,7 +121,8 @@ def make_loss(cfg, actor, critic):
     name = loss_cfg.pop("name")
     if name == "sac":
         tau = loss_cfg.pop("tau")
-        loss_cfg.pop("n_steps")
+        for key in ("n_steps", "teacher"):  # the training loop's (horizon, search teacher)
+            loss_cfg.pop(key)
         loss = PackingSACLoss(actor, critic, **loss_cfg)
         return loss, SoftUpdate(loss, tau=tau)
     if name == "ppo":
@@ -213,7 +214,8 @@ def stored_transitions(batch: TensorDictBase, container) -> TensorDictBase:
     batch = batch.reshape(-1)
     dtype = torch.uint8 if max(container) <= 255 else torch.int16
     observation = [k for k in STORED_KEYS if k in batch.keys()]
-    keys = observation + ["action"] + [k for k in ("steps_to_next_obs", "chain_noise") if k in batch.keys()]
+    keys = observation + ["action"] + [k for k in ("steps_to_next_obs", "chain_noise", "teacher_action")
+                                       if k in batch.keys()]
     keys += [("next", k) for k in observation] + [("next", k) for k in ("reward", "terminated", "done")]
     out = batch.select(*keys)
     for key in observation:

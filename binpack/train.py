@@ -51,6 +51,7 @@ from binpack.factory import (
     stored_transitions,
 )
 from binpack.modules import logits_module_of
+from binpack.modules.search import CriticLookahead
 from binpack.objectives import PackingSACLoss, n_step_transitions
 
 log = logging.getLogger(__name__)
@@ -83,17 +84,36 @@ def scalars(loss_terms: dict) -> dict[str, float]:
 
 
 class SACLearner:
-    """Replay and SAC updates at ``optim.replay_ratio`` sampled transitions per frame."""
+    """Replay and SAC updates at ``optim.replay_ratio`` sampled transitions per frame; with
+    ``loss.teacher_weight`` a share of the collected states is labelled by decision-time critic
+    search (expert iteration: the actor is trained towards the search's choices)."""
 
-    def __init__(self, cfg, loss: PackingSACLoss, target_updater, optimizers, container) -> None:
+    def __init__(self, cfg, loss: PackingSACLoss, target_updater, optimizers, probe) -> None:
         self.cfg, self.loss, self.target_updater, self.optimizers = cfg, loss, target_updater, optimizers
-        self.container = container
+        self.container = probe.container
         self.buffer = make_replay_buffer(cfg)
         self.credit = 0.0
         self.parameters = [list(loss.actor.parameters()), list(loss.qvalue_network_params.values(True, True))]
+        self.teacher = None
+        if cfg.loss.teacher_weight:
+            options = {k: v for k, v in cfg.loss.teacher.items() if k not in ("fraction", "start_frames")}
+            self.teacher = CriticLookahead.from_env(probe, loss.actor, loss.qvalue_network, gamma=cfg.loss.gamma,
+                                                    **options)
+
+    def label(self, batch):
+        """``teacher_action`` for a random ``loss.teacher.fraction`` of the batch's states (-1 elsewhere)."""
+        flat = batch.reshape(-1)
+        rows = torch.randperm(flat.numel(), device=flat.device)[: int(flat.numel() * self.cfg.loss.teacher.fraction)]
+        teacher = torch.full((flat.numel(),), -1, dtype=torch.int64, device=flat.device)
+        with torch.no_grad():
+            teacher[rows] = self.teacher(flat[rows].select(*self.teacher.in_keys))["action"]
+        batch.set("teacher_action", teacher.view(batch.shape))
+        return batch
 
     def learn(self, batch, progress: dict) -> dict[str, float]:
         cfg = self.cfg
+        if self.teacher is not None and progress["frames"] >= cfg.loss.teacher.start_frames:
+            batch = self.label(batch)
         transitions = n_step_transitions(batch, cfg.loss.n_steps, cfg.loss.gamma)
         self.buffer.extend(stored_transitions(transitions, self.container))
         if len(self.buffer) < max(cfg.collector.init_frames, cfg.optim.batch_size):
@@ -218,7 +238,7 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
                       remaining) -> None:
     from tqdm.auto import tqdm
 
-    learner = (SACLearner(cfg, loss, target_updater, optimizers, probe.container) if cfg.loss.name == "sac"
+    learner = (SACLearner(cfg, loss, target_updater, optimizers, probe) if cfg.loss.name == "sac"
                else PPOLearner(cfg, loss, optimizers))
     collector = make_collector(cfg, actor, env_seed=cfg.seed + progress["frames"], total_frames=remaining)
     loggers = make_logger(cfg, run_dir)

@@ -22,8 +22,8 @@ SETTINGS = {
     "zhao": ["env.orientations=1", "env.support=zhao"],
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
-FRAMES = 3_000_000  # about an hour per run with two runs sharing the 2 cores
-ZHAO2_FRAMES = 2_000_000
+FRAMES = 2_000_000  # about 50 minutes per run with two runs sharing the 2 cores
+SHORT = {"ppo-paper-rs": 1_000_000, "zhao2-rs": 1_000_000, "zhao2-cut1": 1_000_000, "zhao2-cut2": 1_000_000}
 
 
 def runs() -> dict[str, list[str]]:
@@ -39,8 +39,11 @@ def runs() -> dict[str, list[str]]:
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
-    return {name: [*overrides, f"collector.total_frames={ZHAO2_FRAMES if name.startswith('zhao2') else FRAMES}"]
-            for name, overrides in table.items()}
+    # the runs without the search teacher (the ablation; stopped at about 1.4M frames)
+    for dataset in ("rs", "cut1"):
+        table[f"paper-{dataset}-noteacher"] = [*diffusion, f"env={dataset}", *SETTINGS["paper"],
+                                              "loss.teacher_weight=0"]
+    return {name: [*overrides, f"collector.total_frames={SHORT.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 
 def command(name: str, overrides: list[str]) -> list[str]:

@@ -328,3 +328,24 @@ def test_prior_makes_a_fresh_actor_act_like_best_fit():
     best = make_heuristic("best_fit", env)(td.clone())["action"]
     features = candidate_placement_features(td["height_map"], td["candidates"], env.container)[..., 4]
     assert torch.equal(features.gather(1, chosen.view(-1, 1)), features.gather(1, best.view(-1, 1)))
+
+
+def test_teacher_term_pulls_the_policy_towards_labelled_actions_only():
+    shape = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=24, **SMALL)
+    actor, critic = make_actor(CategoricalLogits(**shape)), TwinQCritic(**shape)
+    loss = PackingSACLoss(actor, critic, teacher_weight=1.0)
+    batch = transitions(8, 24, candidates=True)
+    teacher = torch.multinomial(batch["action_mask"].float(), 1).squeeze(1)
+    batch["teacher_action"] = torch.where(torch.arange(8) < 4, teacher, -1)  # half the states unlabelled
+    terms = loss(batch.clone())
+    with torch.no_grad():
+        log_p = torch.log_softmax(actor(batch.clone())["logits"], -1)
+    expected = -log_p[torch.arange(4), teacher[:4]].mean()
+    assert torch.allclose(terms["loss_teacher"], expected, atol=1e-5)
+    optimizer = torch.optim.SGD(actor.parameters(), lr=0.5)
+    for _ in range(20):
+        optimizer.zero_grad()
+        loss(batch.clone())["loss_teacher"].backward()
+        optimizer.step()
+    after = torch.log_softmax(actor(batch.clone())["logits"], -1)[torch.arange(4), teacher[:4]]
+    assert (after > log_p[torch.arange(4), teacher[:4]]).all()

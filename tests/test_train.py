@@ -150,3 +150,14 @@ def test_training_beats_random_on_a_small_fixed_problem(agent, loss):
         td = random_env.step(random_env.rand_action(td))["next"]
     random_utilization = td["utilization"].mean().item()
     assert progress["final_validation"] > random_utilization + 0.2, (progress, random_utilization)
+
+
+@pytest.mark.slow
+def test_a_search_teacher_labels_states_and_trains_the_actor_towards_them(tmp_path):
+    run = tmp_path / "run"
+    result = train(run, "env=rs", "env.action_mode=candidates", "env.num_candidates=16", "agent=categorical",
+                   "agent.planes=[]", "collector.total_frames=256", "loss.teacher_weight=1.0",
+                   "loss.teacher.start_frames=64", "loss.teacher.fraction=0.5")
+    assert result.returncode == 0, result.stderr[-3000:]
+    rows = (run / "logs" / "csv" / "scalars" / "loss_teacher.csv").read_text().split()
+    assert rows and all(float(row.split(",")[1]) > 0 for row in rows)

@@ -15,7 +15,11 @@
   information about the temperature and are left out);
 * ``loss_mask``: BCE of the feasibility-mask predictor against the true mask;
 * ``loss_denoise`` (weight ``denoise_weight``, 0 = off): the DDPM loss on replay actions,
-  each encoded as a logit vector (+1 on the action, -1 elsewhere).
+  each encoded as a logit vector (+1 on the action, -1 elsewhere);
+* ``loss_teacher`` (weight ``teacher_weight``, 0 = off): the cross-entropy of the policy on the
+  actions a search teacher chose (``teacher_action``; -1 where a state was not labelled), the
+  policy-improvement step of expert iteration (``binpack.train`` labels states with
+  :class:`~binpack.modules.search.CriticLookahead`).
 
 Everything is finite for any mask, an all-False one included (such a row contributes
 nothing): infeasible logits sit at a finite -1e9 and their log-probabilities are zeroed before
@@ -70,6 +74,7 @@ class PackingSACLoss(LossModule):
         target_entropy_ratio: float = 0.3,
         mask_weight: float = 1.0,
         denoise_weight: float = 0.0,
+        teacher_weight: float = 0.0,
         min_alpha: float = 1e-4,
         max_alpha: float = 10.0,
     ) -> None:
@@ -80,6 +85,7 @@ class PackingSACLoss(LossModule):
         self.target_entropy_ratio = target_entropy_ratio
         self.mask_weight = mask_weight if self.actor.mask_predictor is not None else 0.0
         self.denoise_weight = denoise_weight if hasattr(self.actor, "denoising_loss") else 0.0
+        self.teacher_weight = teacher_weight
         self.log_alpha = nn.Parameter(torch.tensor(math.log(alpha_init)))
         self.log_alpha_bounds = (math.log(min_alpha), math.log(max_alpha))
 
@@ -147,6 +153,12 @@ class PackingSACLoss(LossModule):
             out["loss_mask"] = self.mask_weight * F.binary_cross_entropy_with_logits(
                 outputs["feasibility_logits"], mask.float()
             )
+        teacher = tensordict.get("teacher_action", None)
+        if self.teacher_weight and teacher is not None:
+            teacher = teacher.view(-1).long()
+            labelled = teacher >= 0
+            chosen = log_p.gather(1, teacher.clamp(min=0).unsqueeze(1)).squeeze(1)
+            out["loss_teacher"] = self.teacher_weight * -(chosen * labelled).sum() / labelled.sum().clamp(min=1)
         if self.denoise_weight:
             x0 = torch.full(mask.shape, -1.0, device=mask.device)
             x0.scatter_(1, tensordict["action"].view(-1, 1), 1.0)

@@ -3,7 +3,9 @@
 # ranked placement candidates with their per-candidate features and the best-fit prior on the
 # logits, networks small enough for thousands of frames per second on 2 CPU cores, hundreds of
 # batched envs, a 1,000,000-transition compact replay at one sampled transition per frame,
-# large-batch updates, n-step targets. scale_diffusion adds the diffusion chain's settings.
+# large-batch updates, n-step targets, and from 500,000 frames on a search teacher (decision-time
+# critic search labels a quarter of the states; the actor is trained towards its choices as
+# well as by the SAC actor loss). scale_diffusion adds the diffusion chain's settings.
 env:
   action_mode: candidates
   num_candidates: 64
@@ -18,7 +20,7 @@ agent:
 collector:
   envs: 256
   steps: 8
-  total_frames: 5000000
+  total_frames: 2000000
   init_frames: 10000
 optim:
   batch_size: 256
@@ -31,6 +33,7 @@ replay:
 loss:
   n_steps: 3
   alpha_init: 0.05
+  teacher_weight: 1.0       # expert iteration: the actor also learns the critic search's choices
 validation:
   every_frames: 100000
 checkpoint:
