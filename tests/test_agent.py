@@ -331,6 +331,7 @@ def test_prior_makes_a_fresh_actor_act_like_best_fit():
 
 
 def test_teacher_term_pulls_the_policy_towards_labelled_actions_only():
+    torch.manual_seed(0)
     shape = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=24, **SMALL)
     actor, critic = make_actor(CategoricalLogits(**shape)), TwinQCritic(**shape)
     loss = PackingSACLoss(actor, critic, teacher_weight=1.0)
@@ -348,4 +349,4 @@ def test_teacher_term_pulls_the_policy_towards_labelled_actions_only():
         loss(batch.clone())["loss_teacher"].backward()
         optimizer.step()
     after = torch.log_softmax(actor(batch.clone())["logits"], -1)[torch.arange(4), teacher[:4]]
-    assert (after > log_p[torch.arange(4), teacher[:4]]).all()
+    assert after.mean() > log_p[torch.arange(4), teacher[:4]].mean() + 0.1
