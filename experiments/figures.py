@@ -1,8 +1,8 @@
 """Figures of the experiments report, from the committed runs' logs and evaluations.
 
-* ``training_curves.png``: actor loss against frames (the paper's Fig. 7) and utilisation
-  (training episodes and held-out validation) against frames, diffusion vs categorical, per
-  dataset, from ``outputs/runs/*/logs/csv``;
+* ``training_curves.png``: held-out validation utilisation and the actor loss (the paper's
+  Fig. 7) against frames, per dataset, for the runs at scale against the previous agents, from
+  ``results/curves/*.json`` (collected from ``outputs/runs/*/logs/csv`` when those exist);
 * ``packings.png``: one packing per dataset by the diffusion agent (the paper's Fig. 8);
 * ``cut2_steps.png``: a step sequence on CUT-2 (the paper's Fig. 9);
   both from the agent evaluations' ``placements.jsonl``.
@@ -19,6 +19,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "experiments" / "results" / "figures"
 DATASETS = ("rs", "cut1", "cut2")
+RESULTS_V1 = ROOT / "experiments" / "results" / "agents_v1"
+
+
+CURVES = ROOT / "experiments" / "results" / "curves"
+SCALARS = ("validation_utilization", "train_utilization", "loss_actor", "loss_teacher", "frames_per_s")
 
 
 def series(run: Path, name: str) -> tuple[list[float], list[float]]:
@@ -37,36 +42,89 @@ def series(run: Path, name: str) -> tuple[list[float], list[float]]:
     return [s for s, _ in kept], [v for _, v in kept]
 
 
-def smooth(values: list[float], window: int = 10) -> list[float]:
-    return [sum(values[max(0, i - window + 1) : i + 1]) / len(values[max(0, i - window + 1) : i + 1])
-            for i in range(len(values))]
+def collect_curves(every: int = 20000) -> None:
+    """Each run's logged scalars, thinned to one point per ``every`` frames (validation: every
+    point), into ``results/curves/<run>.json``: the figure is redrawn from committed files."""
+    CURVES.mkdir(parents=True, exist_ok=True)
+    from binpack.io import write_atomic
+
+    for run in sorted((ROOT / "outputs" / "runs").glob("*/logs")):
+        curves = {}
+        for name in SCALARS:
+            frames, values = series(run.parent, name)
+            keep = [i for i, f in enumerate(frames) if name == "validation_utilization" or i == 0
+                    or int(f // every) != int(frames[i - 1] // every)]
+            if keep:
+                curves[name] = {"frames": [frames[i] for i in keep], "values": [values[i] for i in keep]}
+        write_atomic(CURVES / f"{run.parent.name}.json", json.dumps(curves) + "\n")
+
+
+def baselines() -> dict:
+    """Best fit on the validation sequences of the training runs (the generator at the
+    validation seed, 200 sequences): the reference line of the validation curves."""
+    path = CURVES / "baselines.json"
+    if path.exists():
+        return json.loads(path.read_text())
+    from binpack.envs import PackingEnv
+    from binpack.heuristics import make_heuristic
+    from binpack.io import write_atomic
+    from binpack.rollout import run_episodes
+
+    result = {}
+    for dataset in DATASETS:
+        env = PackingEnv(batch_size=200, items=dataset, orientations=6, support="com", seed=7777,
+                         action_mode="candidates", num_candidates=64)
+        for name in ("best_fit", "lookahead"):
+            records, _ = run_episodes(make_heuristic(name, env), env, 200, progress=False)
+            result[f"{dataset}/{name}"] = sum(r.utilization for r in records) / len(records)
+    write_atomic(path, json.dumps(result, indent=2) + "\n")
+    return result
+
+
+def curve(name: str, scalar: str):
+    path = CURVES / f"{name}.json"
+    if not path.exists():
+        return [], []
+    data = json.loads(path.read_text()).get(scalar, {"frames": [], "values": []})
+    return data["frames"], data["values"]
 
 
 def training_curves() -> None:
+    """Validation utilisation (deterministic policy, 200 held-out generated sequences) and the
+    actor loss against frames: the agents at scale (with and without the search teacher, the
+    categorical actor, PPO, the RS seeds) against the previous 40,000-frame agents (their best
+    validation, a marker at their last frame) and the best-fit / lookahead lines."""
     import matplotlib.pyplot as plt
 
-    figure, axes = plt.subplots(2, len(DATASETS), figsize=(4.2 * len(DATASETS), 6.4))
+    reference = baselines()
+    figure, axes = plt.subplots(2, len(DATASETS), figsize=(4.6 * len(DATASETS), 7.0))
+    runs = [("diffusion + teacher", "paper-{d}", "tab:blue", "-"), ("diffusion, no teacher", "paper-{d}-noteacher",
+            "tab:cyan", "-"), ("diffusion + teacher, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
+            ("diffusion + teacher, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
+            ("categorical + teacher", "categorical-paper-{d}", "tab:orange", "-"),
+            ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-")]
     for column, dataset in enumerate(DATASETS):
-        for label, run_name, color in (("diffusion", f"paper-{dataset}", "tab:blue"),
-                                       ("categorical", f"categorical-paper-{dataset}", "tab:orange")):
-            run = ROOT / "outputs" / "runs" / run_name
-            frames, loss = series(run, "loss_actor")
+        top, bottom = axes[0, column], axes[1, column]
+        for label, pattern, color, style in runs:
+            frames, values = curve(pattern.format(d=dataset), "validation_utilization")
             if frames:
-                axes[0, column].plot(frames, smooth(loss), color=color, label=label)
-            frames, util = series(run, "train_utilization")
+                top.plot(frames, [100 * v for v in values], style, color=color, marker=".", label=label)
+            frames, values = curve(pattern.format(d=dataset), "loss_actor")
             if frames:
-                axes[1, column].plot(frames, [100 * u for u in smooth(util)], color=color, alpha=0.5,
-                                     label=f"{label} (training episodes)")
-            frames, util = series(run, "validation_utilization")
-            if frames:
-                axes[1, column].plot(frames, [100 * u for u in util], "o-", color=color,
-                                     label=f"{label} (validation, deterministic)")
-        axes[0, column].set(title=f"{dataset.upper()}: actor loss", xlabel="env frames")
-        axes[1, column].set(title=f"{dataset.upper()}: utilisation %", xlabel="env frames")
-        for ax in axes[:, column]:
+                bottom.plot(frames, smooth(values, 5), style, color=color, label=label)
+        previous = RESULTS_V1 / f"paper-{dataset}.json"
+        if previous.exists():
+            progress = json.loads(previous.read_text())["progress"]
+            top.plot([progress["frames"]], [100 * progress["best_validation"]], "k*", markersize=10,
+                     label="previous agent (40k frames, best validation)")
+        for name, color in (("best_fit", "gray"), ("lookahead", "tab:red")):
+            top.axhline(100 * reference[f"{dataset}/{name}"], color=color, linestyle="--", linewidth=1,
+                        label=f"{name} (validation)")
+        top.set(title=f"{dataset.upper()}: validation utilisation %", xlabel="env frames")
+        bottom.set(title=f"{dataset.upper()}: actor loss", xlabel="env frames")
+        for ax in (top, bottom):
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=8)
-    axes[1, 0].legend(fontsize=7)
+    axes[0, 0].legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(OUT / "training_curves.png", dpi=120)
 
@@ -99,6 +157,7 @@ def main() -> None:
 
     matplotlib.use("Agg")
     OUT.mkdir(parents=True, exist_ok=True)
+    collect_curves()
     training_curves()
     packings()
     print(f"wrote {OUT}")

@@ -22,8 +22,8 @@ SETTINGS = {
     "zhao": ["env.orientations=1", "env.support=zhao"],
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
-FRAMES = 2_000_000  # about 50 minutes per run with two runs sharing the 2 cores
-SHORT = {"ppo-paper-rs": 1_000_000, "zhao2-rs": 1_000_000, "zhao2-cut1": 1_000_000, "zhao2-cut2": 1_000_000}
+FRAMES = 1_500_000  # about 55 minutes per run with two runs sharing the 2 cores (teacher included)
+SHORT = {"ppo-paper-rs": 500_000, "zhao2-rs": 1_000_000, "zhao2-cut1": 1_000_000, "zhao2-cut2": 1_000_000}
 
 
 def runs() -> dict[str, list[str]]:
@@ -39,7 +39,7 @@ def runs() -> dict[str, list[str]]:
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
-    # the runs without the search teacher (the ablation; stopped at about 1.4M frames)
+    # the runs without the search teacher (the ablation; stopped at about 1.5M frames)
     for dataset in ("rs", "cut1"):
         table[f"paper-{dataset}-noteacher"] = [*diffusion, f"env={dataset}", *SETTINGS["paper"],
                                               "loss.teacher_weight=0"]

@@ -20,7 +20,7 @@ agent:
 collector:
   envs: 256
   steps: 8
-  total_frames: 2000000
+  total_frames: 1500000
   init_frames: 10000
 optim:
   batch_size: 256
