@@ -28,49 +28,40 @@ import torch
 
 def corner_placements(height_map: torch.Tensor, sizes: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
     """(N, O, L, W) bool: the box touches a wall or a taller column on one of its x sides
-    (-x or +x) and on one of its y sides (-y or +y), at its resting height z."""
+    (-x or +x) and on one of its y sides (-y or +y), at its resting height z.
+
+    The neighbouring strips' maxima come from running window maxima of the wall-padded height
+    map, one stack per axis, read with one gather per side."""
     n, L, W = height_map.shape
     num_orient = sizes.shape[1]
-    wall = torch.iinfo(torch.int64).max
-    padded = torch.full((n, L + 2, W + 2), wall, dtype=torch.int64, device=height_map.device)
-    padded[:, 1 : L + 1, 1 : W + 1] = height_map
-    lx, ly = sizes[..., 0], sizes[..., 1]
+    wall = 1 << 30  # taller than any box (pad's fill value goes through a float: no int64 max)
     # at least 1: an exhausted sequence's current item is the zero-size padding (its
     # placements are all infeasible; the planes built for a 1 x 1 footprint serve it)
     max_side = max(int(sizes[..., :2].max()) if sizes.numel() else 0, 1)
-    # along_y[k - 1][:, i, j] = max(padded[i, j : j + k]); along_x likewise down the rows
+    rows, cols = L + 2, W + 2
+    # walls around the grid, and max_side more beyond its far sides so every window exists
+    # (windows that run past the grid read as walls: those placements are out of bounds)
+    padded = torch.nn.functional.pad(height_map.long(), (1, 1 + max_side, 1, 1 + max_side), value=wall)
+    # along_y[:, k - 1, i, j] = max(padded[i, j : j + k]); along_x likewise down the rows
     along_y, along_x = [padded], [padded]
     for k in range(2, max_side + 1):
         along_y.append(torch.maximum(along_y[-1][:, :, :-1], padded[:, :, k - 1 :]))
         along_x.append(torch.maximum(along_x[-1][:, :-1, :], padded[:, k - 1 :, :]))
-    sides = {
-        # the column before / after the footprint in x, over its y extent: planes (a, b)
-        "-x": [along_y[b - 1][:, 0:L, 1 : W + 1] for a in range(1, max_side + 1) for b in range(1, max_side + 1)],
-        "+x": [along_y[b - 1][:, a + 1 : a + 1 + L, 1 : W + 1] for a in range(1, max_side + 1)
-               for b in range(1, max_side + 1)],
-        "-y": [along_x[a - 1][:, 1 : L + 1, 0:W] for a in range(1, max_side + 1) for b in range(1, max_side + 1)],
-        "+y": [along_x[a - 1][:, 1 : L + 1, b + 1 : b + 1 + W] for a in range(1, max_side + 1)
-               for b in range(1, max_side + 1)],
-    }
-    plane = (lx.clamp(1, max_side) - 1) * max_side + (ly.clamp(1, max_side) - 1)
-    rows = (torch.arange(n, device=z.device).unsqueeze(1) * max_side**2 + plane).reshape(-1)
+    along_y = torch.stack([m[:, :rows, :cols] for m in along_y], 1)
+    along_x = torch.stack([m[:, :rows, :cols] for m in along_x], 1)
+    x = torch.arange(L, device=z.device).view(1, 1, L, 1)
+    y = torch.arange(W, device=z.device).view(1, 1, 1, W)
+    lx = sizes[..., 0].clamp(1, max_side).view(n, num_orient, 1, 1)
+    ly = sizes[..., 1].clamp(1, max_side).view(n, num_orient, 1, 1)
 
-    def touches(side: str) -> torch.Tensor:
-        stack = _fit(sides[side], L, W)
-        neighbour = stack.reshape(n * max_side**2, L * W).index_select(0, rows).view(n, num_orient, L, W)
-        return neighbour > z
+    def neighbour(stack: torch.Tensor, window: torch.Tensor, row: torch.Tensor, col: torch.Tensor) -> torch.Tensor:
+        index = ((window - 1) * rows + row.clamp(0, rows - 1)) * cols + col.clamp(0, cols - 1)
+        return stack.reshape(n, -1).gather(1, index.expand(n, num_orient, L, W).reshape(n, -1)).view(z.shape)
 
-    return (touches("-x") | touches("+x")) & (touches("-y") | touches("+y"))
-
-
-def _fit(planes: list, L: int, W: int) -> torch.Tensor:
-    """Stack (N, L, W) planes; slices that run past the padded grid are completed with walls
-    (those placements are out of bounds, so any value will do)."""
-    n = planes[0].shape[0]
-    out = torch.full((n, len(planes), L, W), torch.iinfo(torch.int64).max, dtype=torch.int64, device=planes[0].device)
-    for i, plane in enumerate(planes):
-        out[:, i, : plane.shape[1], : plane.shape[2]] = plane
-    return out
+    # padded index i + 1 is cell i: the column before the box in x is padded row x, after it x + lx + 1
+    touches_x = (neighbour(along_y, ly, x, y + 1) > z) | (neighbour(along_y, ly, x + lx + 1, y + 1) > z)
+    touches_y = (neighbour(along_x, lx, x + 1, y) > z) | (neighbour(along_x, lx, x + 1, y + ly + 1) > z)
+    return touches_x & touches_y
 
 
 def rank_candidates(
