@@ -22,8 +22,10 @@ SETTINGS = {
     "zhao": ["env.orientations=1", "env.support=zhao"],
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
-FRAMES = 1_500_000  # about 55 minutes per run with two runs sharing the 2 cores (teacher included)
-SHORT = {"ppo-paper-rs": 500_000, "zhao2-rs": 1_000_000, "zhao2-cut1": 1_000_000, "zhao2-cut2": 1_000_000}
+FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
+BUDGET = {"paper-rs": 1_600_000, "paper-cut1": 1_600_000, "paper-cut2": 1_200_000,
+          "paper-rs-seed1": 400_000, "paper-rs-seed2": 400_000,
+          "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000}
 
 
 def runs() -> dict[str, list[str]]:
@@ -39,11 +41,10 @@ def runs() -> dict[str, list[str]]:
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
-    # the runs without the search teacher (the ablation; stopped at about 1.5M frames)
+    # the ablation: the search teacher from 500,000 frames on
     for dataset in ("rs", "cut1"):
-        table[f"paper-{dataset}-noteacher"] = [*diffusion, f"env={dataset}", *SETTINGS["paper"],
-                                              "loss.teacher_weight=0"]
-    return {name: [*overrides, f"collector.total_frames={SHORT.get(name, FRAMES)}"] for name, overrides in table.items()}
+        table[f"paper-{dataset}-teacher"] = [*diffusion, f"env={dataset}", *SETTINGS["paper"], "loss.teacher_weight=1"]
+    return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 
 def command(name: str, overrides: list[str]) -> list[str]:

@@ -3,9 +3,10 @@
 # ranked placement candidates with their per-candidate features and the best-fit prior on the
 # logits, networks small enough for thousands of frames per second on 2 CPU cores, hundreds of
 # batched envs, a 1,000,000-transition compact replay at one sampled transition per frame,
-# large-batch updates, n-step targets, and from 500,000 frames on a search teacher (decision-time
-# critic search labels a quarter of the states; the actor is trained towards its choices as
-# well as by the SAC actor loss). scale_diffusion adds the diffusion chain's settings.
+# large-batch updates and n-step targets. The search teacher (loss.teacher_weight=1: from 500,000
+# frames decision-time critic search labels a quarter of the states and the actor is also trained
+# towards its choices) is off: it costs a third of the throughput and did not help at equal frames
+# (experiments/README.md). scale_diffusion adds the diffusion chain's settings.
 env:
   action_mode: candidates
   num_candidates: 64
@@ -33,7 +34,6 @@ replay:
 loss:
   n_steps: 3
   alpha_init: 0.05
-  teacher_weight: 1.0       # expert iteration: the actor also learns the critic search's choices
 validation:
   every_frames: 100000
 checkpoint:
