@@ -91,17 +91,18 @@ def curve(name: str, scalar: str):
 
 def training_curves() -> None:
     """Validation utilisation (deterministic policy, 200 held-out generated sequences) and the
-    actor loss against frames: the agents at scale (with and without the search teacher, the
-    categorical actor, PPO, the RS seeds) against the previous 40,000-frame agents (their best
+    actor loss against frames: the agents at scale (the shipped ones, with the search teacher,
+    the categorical actor, PPO, the RS seeds) against the previous 40,000-frame agents (their best
     validation, a marker at their last frame) and the best-fit / lookahead lines."""
     import matplotlib.pyplot as plt
 
     reference = baselines()
     figure, axes = plt.subplots(2, len(DATASETS), figsize=(4.6 * len(DATASETS), 7.0))
-    runs = [("diffusion + teacher", "paper-{d}", "tab:blue", "-"), ("diffusion, no teacher", "paper-{d}-noteacher",
-            "tab:cyan", "-"), ("diffusion + teacher, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
-            ("diffusion + teacher, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
-            ("categorical + teacher", "categorical-paper-{d}", "tab:orange", "-"),
+    runs = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
+            ("diffusion + search teacher", "paper-{d}-teacher", "tab:purple", "-"),
+            ("diffusion, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
+            ("diffusion, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
+            ("categorical", "categorical-paper-{d}", "tab:orange", "-"),
             ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-")]
     for column, dataset in enumerate(DATASETS):
         top, bottom = axes[0, column], axes[1, column]

@@ -2,7 +2,7 @@
 
 The 2,000-sequence evaluations ran while training runs shared the two cores, which inflates
 their latency tails; utilisation does not depend on it. This script measures every entry of
-``experiments/results/{paper,zhao,zhao2}/summaries.json`` and ``results/agents/*.json`` again
+``experiments/results/{paper,paper_search,zhao,zhao2}/summaries.json`` and ``results/agents/*.json`` again
 through the harness' own :func:`binpack.evaluate.decision_latency` (batch 1, one CPU thread,
 test-file states) and writes ``experiments/results/latency.json``, which
 ``experiments/report.py`` prefers. Run it with nothing else running.
@@ -29,7 +29,7 @@ def entries() -> dict[str, tuple[str, dict, str, dict]]:
     from evaluate_agents import VARIANTS
 
     table = {}
-    for setting in ("paper", "zhao", "zhao2"):
+    for setting in ("paper", "paper_search", "zhao", "zhao2"):
         path = RESULTS / setting / "summaries.json"
         if path.exists():
             for name, per in json.loads(path.read_text()).items():

@@ -67,12 +67,13 @@ def agent_row(label: str, runs: dict[str, str], variant: str, folder: str = "age
 
 
 def paper_table() -> str:
-    rows = heuristic_rows("paper")
+    rows = heuristic_rows("paper") + heuristic_rows("paper_search", " (search heuristic)")
     diffusion = {d: f"paper-{d}" for d in DATASETS}
     for label, runs, variant, folder in (
         ("**diffusion actor**, SAC at scale, DDIM 5 steps", diffusion, "trained chain", "agents"),
         ("**diffusion actor**, SAC at scale, DDPM T = 100", diffusion, "DDPM T=100", "agents"),
         ("**diffusion actor**, SAC at scale, critic best of 8", diffusion, "best of 8", "agents"),
+        ("**diffusion actor**, SAC at scale, decision-time critic search", diffusion, "critic search", "agents"),
         ("**categorical actor**, SAC at scale", {"rs": "categorical-paper-rs"}, "trained chain", "agents"),
         ("categorical actor, PPO at scale", {"rs": "ppo-paper-rs"}, "trained chain", "agents"),
         ("previous diffusion agents (40k frames, DDIM 5)", diffusion, "trained chain", "agents_v1"),
@@ -105,30 +106,59 @@ def zhao_table() -> str:
     return HEADER + "\n".join(rows) + "\n"
 
 
-SEEDS = {"seed 0": "paper-rs", "seed 1": "paper-rs-seed1", "seed 2": "paper-rs-seed2"}
+EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agent of its dataset
+    "paper-rs": "shipped configuration, seed 0",
+    "paper-rs-seed1": "seed 1",
+    "paper-rs-seed2": "seed 2",
+    "categorical-paper-rs": "categorical actor",
+    "paper-rs-teacher": "search teacher from 500k frames",
+    "paper-cut1": "shipped configuration (CUT-1)",
+    "paper-cut1-teacher": "search teacher from 500k frames (CUT-1)",
+}
+CHECKPOINTS = (200_000, 400_000, 600_000)
 
 
-def seeds_table() -> str:
-    """The RS paper-setting diffusion agent over training seeds: test utilisation and spread."""
-    found = {label: agent(run, "trained chain") for label, run in SEEDS.items()}
-    found = {label: summary for label, summary in found.items() if summary is not None}
-    if not found:
-        return "| seed | RS utilisation |\n|---|---|\n"
-    lines = ["| seed | RS utilisation (2,000 test sequences) | #items |", "|---|---|---|"]
-    values = []
-    for label, summary in found.items():
-        values.append(100 * summary["utilization_mean"])
-        lines.append(f"| {label} | {values[-1]:.1f}% | {summary['items_mean']:.1f} |")
-    mean = sum(values) / len(values)
-    spread = (sum((v - mean) ** 2 for v in values) / max(len(values) - 1, 1)) ** 0.5
-    lines.append(f"| mean ± std over {len(values)} seeds | {mean:.1f}% ± {spread:.1f} | |")
+def validation_at(run: str, frames: int) -> float | None:
+    path = RESULTS / "curves" / f"{run}.json"
+    if not path.exists():
+        return None
+    curve = json.loads(path.read_text()).get("validation_utilization", {"frames": [], "values": []})
+    # validation runs every 200,704 frames (a multiple of the 2,048-frame batch): take the first point at or past
+    points = [v for f, v in zip(curve["frames"], curve["values"]) if frames <= f < frames + 10_000]
+    return points[0] if points else None
+
+
+def equal_frames_table() -> str:
+    """Validation utilisation (200 generated sequences, seed 7777) of the paper-setting runs at
+    the same frame counts, the spread of the RS seeds, and each run's test result."""
+    head = " | ".join(f"{f // 1000}k" for f in CHECKPOINTS)
+    lines = [f"| run | varies | validation at {head} | test (best.pt; frames trained) |",
+             "|---|---|" + "---|" * len(CHECKPOINTS) + "---|"]
+    seeds = []
+    for run, varies in EQUAL_FRAMES.items():
+        values = [validation_at(run, f) for f in CHECKPOINTS]
+        if all(v is None for v in values):
+            continue
+        test = agent(run, "trained chain")
+        path = RESULTS / "agents" / f"{run}.json"
+        frames = json.loads(path.read_text())["progress"]["frames"] if path.exists() else None
+        tested = f"{100 * test['utilization_mean']:.1f}% ({frames / 1e6:.1f}M)" if test else "–"
+        lines.append(f"| `{run}` | {varies} | " + " | ".join("–" if v is None else f"{100 * v:.1f}%" for v in values)
+                     + f" | {tested} |")
+        if run.startswith("paper-rs") and "teacher" not in run and values[-1] is not None:
+            seeds.append(100 * values[-1])
+    if len(seeds) > 1:
+        mean = sum(seeds) / len(seeds)
+        spread = (sum((v - mean) ** 2 for v in seeds) / (len(seeds) - 1)) ** 0.5
+        lines.append(f"| RS seeds 0-{len(seeds) - 1} | mean ± std at {CHECKPOINTS[-1] // 1000}k | "
+                     + " | " * (len(CHECKPOINTS) - 1) + f"{mean:.1f}% ± {spread:.1f} | |")
     return "\n".join(lines) + "\n"
 
 
 def main() -> None:
     text = README.read_text()
     physics = RESULTS / "physics" / "table.md"
-    tables = [("paper", paper_table()), ("zhao", zhao_table()), ("seeds", seeds_table())]
+    tables = [("paper", paper_table()), ("zhao", zhao_table()), ("equal_frames", equal_frames_table())]
     if physics.exists():
         tables.append(("physics", physics.read_text()))
     for name, table in tables:

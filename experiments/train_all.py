@@ -24,7 +24,7 @@ SETTINGS = {
 }
 FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
 BUDGET = {"paper-rs": 1_600_000, "paper-cut1": 1_600_000, "paper-cut2": 1_200_000,
-          "paper-rs-seed1": 400_000, "paper-rs-seed2": 400_000,
+          "categorical-paper-rs": 600_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000}
 
 
