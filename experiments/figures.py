@@ -81,6 +81,11 @@ def baselines() -> dict:
     return result
 
 
+def smooth(values: list[float], window: int = 10) -> list[float]:
+    return [sum(values[max(0, i - window + 1) : i + 1]) / len(values[max(0, i - window + 1) : i + 1])
+            for i in range(len(values))]
+
+
 def curve(name: str, scalar: str):
     path = CURVES / f"{name}.json"
     if not path.exists():

@@ -74,7 +74,7 @@ def paper_table() -> str:
         ("**diffusion actor**, SAC at scale, DDPM T = 100", diffusion, "DDPM T=100", "agents"),
         ("**diffusion actor**, SAC at scale, critic best of 8", diffusion, "best of 8", "agents"),
         ("**diffusion actor**, SAC at scale, decision-time critic search", diffusion, "critic search", "agents"),
-        ("**categorical actor**, SAC at scale", {"rs": "categorical-paper-rs"}, "trained chain", "agents"),
+        ("**categorical actor**, SAC at scale (600k frames)", {"rs": "categorical-paper-rs"}, "trained chain", "agents"),
         ("categorical actor, PPO at scale", {"rs": "ppo-paper-rs"}, "trained chain", "agents"),
         ("previous diffusion agents (40k frames, DDIM 5)", diffusion, "trained chain", "agents_v1"),
         ("previous categorical agents (40k frames)", {d: f"categorical-paper-{d}" for d in DATASETS}, "trained chain",
@@ -132,7 +132,7 @@ def equal_frames_table() -> str:
     """Validation utilisation (200 generated sequences, seed 7777) of the paper-setting runs at
     the same frame counts, the spread of the RS seeds, and each run's test result."""
     head = " | ".join(f"{f // 1000}k" for f in CHECKPOINTS)
-    lines = [f"| run | varies | validation at {head} | test (best.pt; frames trained) |",
+    lines = [f"| run | varies | validation at {head} | test (best.pt, frames when saved) |",
              "|---|---|" + "---|" * len(CHECKPOINTS) + "---|"]
     seeds = []
     for run, varies in EQUAL_FRAMES.items():

@@ -5,8 +5,8 @@
 # batched envs, a 1,000,000-transition compact replay at one sampled transition per frame,
 # large-batch updates and n-step targets. The search teacher (loss.teacher_weight=1: from 500,000
 # frames decision-time critic search labels a quarter of the states and the actor is also trained
-# towards its choices) is off: it costs a third of the throughput and did not help at equal frames
-# (experiments/README.md). scale_diffusion adds the diffusion chain's settings.
+# towards its choices) is off: it costs a third of the throughput, and in the runs it was tried the
+# actor collapsed onto best fit's decisions (experiments/README.md). scale_diffusion adds the chain.
 env:
   action_mode: candidates
   num_candidates: 64
