@@ -123,7 +123,7 @@ def validation_at(run: str, frames: int) -> float | None:
     if not path.exists():
         return None
     curve = json.loads(path.read_text()).get("validation_utilization", {"frames": [], "values": []})
-    # validation runs every 200,704 frames (a multiple of the 2,048-frame batch): take the first point at or past
+    # validation runs at the first 2,048-frame batch past each multiple of 200,000 frames
     points = [v for f, v in zip(curve["frames"], curve["values"]) if frames <= f < frames + 10_000]
     return points[0] if points else None
 
