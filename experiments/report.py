@@ -96,9 +96,11 @@ def zhao_table() -> str:
         suffix = f" ({orientations} or.)"
         rows += heuristic_rows(setting, suffix)
         runs = {d: f"{setting}-{d}" for d in DATASETS}
-        for label, folder in (("**diffusion actor**, SAC at scale", "agents"),
-                              ("previous diffusion agents (DDIM 5)", "agents_v1")):
-            row = agent_row(f"{label}{suffix}", runs, "trained chain", folder)
+        for label, variant, folder in (("**diffusion actor**, SAC at scale", "trained chain", "agents"),
+                                       ("**diffusion actor**, SAC at scale, decision-time critic search",
+                                        "critic search", "agents"),
+                                       ("previous diffusion agents (DDIM 5)", "trained chain", "agents_v1")):
+            row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
                 rows.append(row)
         rows.append(f"| Zhao et al. 2021{suffix} *(published)* | "
