@@ -186,6 +186,18 @@ def item_types_of(source) -> torch.Tensor:
     if items is not None:
         flat = items.reshape(-1, 3)
         return flat[(flat > 0).all(1)].unique(dim=0)
-    low, high = source.side_range
+    return all_item_types(source.side_range)
+
+
+def all_item_types(side_range: tuple[int, int]) -> torch.Tensor:
+    """(T, 3) every size with sides in ``side_range`` (inclusive)."""
+    low, high = side_range
     sides = torch.arange(low, high + 1)
     return torch.cartesian_prod(sides, sides, sides)
+
+
+def probe_items(item_types: torch.Tensor, samples: int, seed: int) -> torch.Tensor:
+    """(min(samples, T), 3) int64: a fixed, seeded draw of item types, the search policies'
+    stand-ins for the unseen next item (the same draw whatever the batch)."""
+    draw = torch.randperm(len(item_types), generator=torch.Generator().manual_seed(seed))[:samples]
+    return item_types[draw].long().clone()

@@ -10,9 +10,9 @@ with ``best(s, i)`` the largest contact fraction any feasible placement of item 
 in state ``s`` (-1 where it fits nowhere), over ``samples`` probe items drawn once from the
 size types (a fixed, seeded draw: decisions are reproducible and independent of the batch).
 It is one expectimax step of search with best fit as the leaf value, computed for the whole
-batch at once with the env's own kernels. On the validation sequences it beats best fit by
-several points (experiments/README.md), which makes it the natural *teacher* for the learned
-agents; its decision cost is ``top_k * samples`` feasibility and contact evaluations.
+batch at once with the env's own kernels. It beats best fit by about three points on the test
+files (experiments/README.md); its decision cost is ``top_k * samples`` feasibility and
+contact evaluations.
 
 Example:
     >>> from binpack.envs import PackingEnv
@@ -29,7 +29,7 @@ from typing import Sequence
 import torch
 
 from binpack.envs.geometry import FeasibilityKernel, SupportParams, oriented_sizes, place_boxes
-from binpack.heuristics.base import Heuristic, Placements
+from binpack.heuristics.base import Heuristic, Placements, all_item_types, probe_items
 from binpack.heuristics.ems import NO_OPINION
 from binpack.heuristics.grid import contact_area
 
@@ -71,11 +71,8 @@ class LookaheadBestFit(Heuristic):
         self.top_k, self.weight = top_k, float(weight)
         side_range = side_range or (1, max(self.container))
         self._kernel = FeasibilityKernel(self.container, orientations, support, support_params, side_range)
-        types = item_types if item_types is not None else _all_types(side_range)
-        generator = torch.Generator().manual_seed(seed)
-        draw = torch.randperm(len(types), generator=generator)[:samples] if samples < len(types) else torch.arange(
-            len(types))
-        self.register_buffer("probes", types[draw].long().clone(), persistent=False)
+        types = item_types if item_types is not None else all_item_types(side_range)
+        self.register_buffer("probes", probe_items(types, samples, seed), persistent=False)
 
     @classmethod
     def from_env(cls, env, **kwargs) -> "LookaheadBestFit":
@@ -106,9 +103,3 @@ class LookaheadBestFit(Heuristic):
         following = self.best_contact(after.repeat_interleave(m, 0), self.probes.repeat(n * k, 1))
         total = torch.where(value >= 0, value + self.weight * following.view(n, k, m).mean(-1), -NO_OPINION)
         return torch.full_like(now, NO_OPINION).scatter(1, chosen, -total).view(p.shape)
-
-
-def _all_types(side_range: tuple[int, int]) -> torch.Tensor:
-    low, high = side_range
-    sides = torch.arange(low, high + 1)
-    return torch.cartesian_prod(sides, sides, sides)

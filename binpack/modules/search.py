@@ -35,6 +35,7 @@ from torch import nn
 from binpack.batched import PackingModule
 from binpack.envs.candidates import rank_candidates
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes, place_boxes
+from binpack.heuristics.base import item_types_of, probe_items
 from binpack.modules.policy import logits_module_of
 
 
@@ -73,16 +74,12 @@ class CriticLookahead(PackingModule):
         side_range = (1, self.logits.max_side or max(self.container))
         self.kernel = FeasibilityKernel(self.container, self.orientations, support, support_params, side_range)
         self.reward_scale, self.gamma, self.top_k = float(reward_scale), float(gamma), top_k
-        generator = torch.Generator().manual_seed(seed)
-        draw = torch.randperm(len(item_types), generator=generator)[:samples]
-        self.register_buffer("probes", item_types[draw].long().clone(), persistent=False)
+        self.register_buffer("probes", probe_items(item_types, samples, seed), persistent=False)
         self.in_keys = ["height_map", "items", "action_mask", "candidates"]
         self.out_keys = ["action"]
 
     @classmethod
     def from_env(cls, env, actor, critic, reward_scale: float | None = None, **options) -> "CriticLookahead":
-        from binpack.heuristics.base import item_types_of
-
         return cls(actor, critic, item_types_of(env.source), env.support, env.support_params,
                    env.reward_scale if reward_scale is None else reward_scale, **options)
 
