@@ -198,6 +198,7 @@ def evaluate(
     latency_policy = load_policy(policy_spec, single_env(), policy_options) if latency_decisions else None
     summary = {
         "policy": policy_spec,
+        "policy_options": dict(policy_options or {}),
         "data": str(data_path),
         "env": {"container": list(env.container), **{k: v for k, v in env_config.items() if k != "container"}},
         **summarize(records, episodes_wall),

@@ -23,9 +23,10 @@ SETTINGS = {
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
 FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
-BUDGET = {"paper-rs": 1_600_000, "paper-cut1": 1_600_000, "paper-cut2": 1_200_000,
+BUDGET = {"paper-rs": 1_600_000, "paper-cut1": 2_800_000, "zhao-cut1": 2_400_000, "paper-cut2": 1_200_000,
           "categorical-paper-rs": 600_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
-          "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000}
+          "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
+          "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000}
 
 
 def runs() -> dict[str, list[str]]:
@@ -44,6 +45,12 @@ def runs() -> dict[str, list[str]]:
     # the ablation: the search teacher from 500,000 frames on
     for dataset in ("rs", "cut1"):
         table[f"paper-{dataset}-teacher"] = [*diffusion, f"env={dataset}", *SETTINGS["paper"], "loss.teacher_weight=1"]
+    # the teacher again, unable to saturate the chain: the chain centred before its clip, and a
+    # label stops pulling at probability 0.5; beside it the centred chain alone
+    centred = [*diffusion, "env=rs", *SETTINGS["paper"], "agent.diffusion.centre=true"]
+    table["paper-rs-centre"] = centred
+    table["paper-rs-centre-teacher"] = [*centred, "loss.teacher_weight=1", "loss.teacher_confidence=0.5",
+                                        "loss.teacher.start_frames=300000"]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 

@@ -1,5 +1,7 @@
 """The agent's modules: TorchRL probabilistic actors, critics, batch shapes, the loss."""
 
+import math
+
 import pytest
 import torch
 from tensordict import TensorDict
@@ -350,3 +352,50 @@ def test_teacher_term_pulls_the_policy_towards_labelled_actions_only():
         optimizer.step()
     after = torch.log_softmax(actor(batch.clone())["logits"], -1)[torch.arange(4), teacher[:4]]
     assert after.mean() > log_p[torch.arange(4), teacher[:4]].mean() + 0.1
+
+
+def test_centred_chain_cannot_be_shifted_into_the_clip():
+    # a common shift of the denoiser's output saturates the plain chain's clip (every logit at
+    # its bound), but leaves the centred chain's logits as they were
+    td = observation(6, 24, candidates=True)
+    shape = dict(**GRID, action_mode="candidates", num_candidates=24, hidden=32, **SMALL, steps=20,
+                 sampler="ddim", sample_steps=4, train_steps=3)
+    for centre in (False, True):
+        torch.manual_seed(0)
+        logits = DiffusionLogits(**shape, centre=centre)
+
+        def outputs():  # the noise-free acting chain and the training chain (its x_T drawn from a fixed seed)
+            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                acting = logits.compute(td.clone())["logits"]
+                torch.manual_seed(1)
+                return acting, logits.compute(td.clone(), train=True)["logits"]
+
+        before = outputs()
+        with torch.no_grad():
+            logits.denoiser.body[-1].bias.add_(50.0)
+        after = outputs()
+        feasible = td["action_mask"]
+        for old, new in zip(before, after):
+            if centre:
+                assert torch.allclose(old[feasible], new[feasible], atol=1e-4)
+            else:
+                assert torch.allclose(new[feasible], torch.full_like(new[feasible], logits.logit_scale * logits.clip))
+                assert not torch.allclose(old[feasible], new[feasible], atol=1e-2)
+
+
+def test_teacher_confidence_stops_the_pull_once_the_label_is_likely_enough():
+    torch.manual_seed(0)
+    shape = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=24, **SMALL)
+    actor, critic = make_actor(CategoricalLogits(**shape)), TwinQCritic(**shape)
+    batch = transitions(8, 24, candidates=True)
+    with torch.no_grad():
+        log_p = torch.log_softmax(actor(batch.clone())["logits"], -1)
+    likeliest = log_p.argmax(-1)
+    confidence = float(log_p.max(-1).values.exp().median())  # half the states' labels are above it
+    batch["teacher_action"] = likeliest
+    terms = PackingSACLoss(actor, critic, teacher_weight=1.0, teacher_confidence=confidence)(batch.clone())
+    shortfall = (math.log(confidence) - log_p.max(-1).values).clamp(min=0)
+    assert 0 < int((shortfall > 0).sum()) < 8
+    assert torch.allclose(terms["loss_teacher"], shortfall.mean(), atol=1e-5)
+    with pytest.raises(ValueError, match="teacher_confidence"):
+        PackingSACLoss(actor, critic, teacher_confidence=0.0)

@@ -126,8 +126,14 @@ def test_cli_end_to_end(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["policy"] == "dbl" and summary["env"]["support"] == "zhao"
+    assert summary["policy"] == "dbl" and summary["env"]["support"] == "zhao" and summary["policy_options"] == {}
     assert len((out / "placements.jsonl").read_text().splitlines()) == 6
+
+
+def test_summary_records_the_policy_options():
+    summary, _ = evaluate("lookahead", SETTING, CUT1, num_sequences=2, latency_decisions=0,
+                          policy_options={"top_k": 2}, progress=False)
+    assert summary["policy_options"] == {"top_k": 2}
 
 
 def test_too_many_sequences_requested_fails():

@@ -179,6 +179,10 @@ class DiffusionLogits(LogitsModule):
             per decision, the one whose best action has the highest Q wins (needs the critic).
         logit_scale: logits = logit_scale * x_0; clip: |x_0| bound of the denoised estimate
             (a tanh soft clip, so gradients never vanish at the bound).
+        centre: subtract the denoiser's mean output over the feasible actions before the clip,
+            so no loss can push every action into the clip's floor together (a softmax cannot
+            see a common shift, but the clip's saturation can: where every output sits at the
+            floor the gradient vanishes and the policy is its prior alone).
         prediction: what the denoiser outputs, ``"x0"`` (the denoised logits; gradients through
             the chain stay well scaled) or ``"epsilon"`` (the noise, as in DDPM image models).
         record_noise: write/reuse ``chain_noise`` (exact log-probabilities for PPO).
@@ -208,6 +212,7 @@ class DiffusionLogits(LogitsModule):
         logit_scale: float = 10.0,
         clip: float = 1.0,
         prediction: str = "x0",
+        centre: bool = False,
         record_noise: bool = False,
         **options,
     ) -> None:
@@ -233,7 +238,7 @@ class DiffusionLogits(LogitsModule):
         self.sampler, self.sample_steps, self.eta = sampler, sample_steps, eta
         self.train_sampler, self.train_steps = train_sampler, train_steps
         self.guidance_scale, self.best_of = guidance_scale, best_of
-        self.logit_scale, self.clip, self.prediction = logit_scale, clip, prediction
+        self.logit_scale, self.clip, self.prediction, self.centre = logit_scale, clip, prediction, centre
         self.record_noise = record_noise
         if record_noise:
             self.in_keys = [*self.in_keys, "chain_noise"]
@@ -263,10 +268,12 @@ class DiffusionLogits(LogitsModule):
         noise: bool | torch.Tensor = True,
         q_values: torch.Tensor | None = None,
         generator: torch.Generator | None = None,
+        mask: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Run the reverse chain; returns x_0 (N, A). Differentiable (no torch.no_grad here).
         ``noise``: False (noise-free from x_T = 0), True (fresh Gaussian draws) or the draws
-        themselves, (N, :meth:`noise_draws`, A)."""
+        themselves, (N, :meth:`noise_draws`, A); ``mask``: the feasible actions (N, A), which
+        ``centre`` averages over (all actions when None)."""
         flat, extra = condition
         n, device = flat.shape[0], flat.device
         plan = self._chain_plan(sampler, steps)
@@ -280,15 +287,11 @@ class DiffusionLogits(LogitsModule):
         noisy = draws is not None or bool(noise)
         x = gaussian() if noisy else torch.zeros(shape, device=device)
         guidance = self.guidance_scale if q_values is not None else 0.0
-        clip = self.clip
         for index, (t, inv_sqrt_a, sqrt_1ma, k_x0, k_x, k_eps, sigma) in enumerate(plan):
             output = self.denoiser(x, prepared, index)
-            # soft (tanh) clip of the denoised estimate: a hard clamp would zero the actor's
-            # gradient wherever it saturates
-            if self.prediction == "x0":
-                x0 = torch.tanh(output / clip).mul(clip)
-            else:
-                x0 = torch.tanh(torch.sub(x, output, alpha=sqrt_1ma).mul(inv_sqrt_a / clip)).mul(clip)
+            if self.prediction == "epsilon":
+                output = torch.sub(x, output, alpha=sqrt_1ma).mul(inv_sqrt_a)
+            x0 = self.denoised(output, mask)
             if sampler == "ddim" and guidance:
                 epsilon = torch.sub(x, x0, alpha=1.0 / inv_sqrt_a).mul(1.0 / sqrt_1ma) - guidance * sqrt_1ma * q_values
                 x0 = torch.sub(x, epsilon, alpha=sqrt_1ma).mul(inv_sqrt_a)
@@ -304,6 +307,16 @@ class DiffusionLogits(LogitsModule):
             if noisy and sigma > 0:
                 x = x + sigma * gaussian()
         return x
+
+    def denoised(self, estimate: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+        """The clipped denoised estimate: ``clip * tanh(estimate / clip)`` (a soft clip: a hard
+        clamp would zero the actor's gradient wherever it saturates), ``estimate`` centred over
+        the feasible actions first with ``centre``."""
+        if self.centre:
+            weight = torch.ones_like(estimate) if mask is None else mask.to(estimate.dtype)
+            mean = (estimate * weight).sum(-1, keepdim=True) / weight.sum(-1, keepdim=True).clamp(min=1)
+            estimate = estimate - mean
+        return torch.tanh(estimate / self.clip).mul(self.clip)
 
     def _chain_plan(self, sampler: str, steps: int) -> list[tuple]:
         """Per reverse step, as Python floats: (t, 1/sqrt(a_t), sqrt(1-a_t), k_x0, k_x, k_eps,
@@ -337,7 +350,7 @@ class DiffusionLogits(LogitsModule):
         noise = torch.randn_like(x0)
         output = self.denoiser.predict(self.schedule.add_noise(x0, t, noise), flat, t, extra)
         if self.prediction == "x0":
-            return F.mse_loss(torch.tanh(output / self.clip) * self.clip, x0)
+            return F.mse_loss(self.denoised(output, td.get("action_mask", None)), x0)
         return F.mse_loss(output, noise)
 
     def chain_noise(self, td: TensorDictBase, n: int, device) -> bool | torch.Tensor:
@@ -356,23 +369,24 @@ class DiffusionLogits(LogitsModule):
         observation = self.observe(td)
         condition = self.condition(observation)
         flat = condition[0]
+        mask = td["action_mask"] if self.centre else None
         if train:
-            raw = self.chain(condition, self.train_sampler, self.train_steps) * self.logit_scale
+            raw = self.chain(condition, self.train_sampler, self.train_steps, mask=mask) * self.logit_scale
             return self.finish(td, observation, raw, flat)
         noise = self.chain_noise(td, flat.shape[0], flat.device)
         q_values = None
         if self.critic is not None and (self.guidance_scale or self.best_of > 1):
             q_values = self.critic_values(td)
         if self.best_of == 1 or self.critic is None:
-            raw = self.chain(condition, self.sampler, self.sample_steps, noise, q_values) * self.logit_scale
+            raw = self.chain(condition, self.sampler, self.sample_steps, noise, q_values, mask=mask) * self.logit_scale
         else:
-            raw = self.best_chain(td, condition, q_values)
+            raw = self.best_chain(td, condition, q_values, mask)
         out = self.finish(td, observation, raw, flat)
         if isinstance(noise, torch.Tensor):
             out["chain_noise"] = noise
         return out
 
-    def best_chain(self, td: TensorDictBase, condition, q_values: torch.Tensor) -> torch.Tensor:
+    def best_chain(self, td: TensorDictBase, condition, q_values: torch.Tensor, mask=None) -> torch.Tensor:
         """Best-of-n: the logits of the chain whose best feasible action has the highest Q."""
         chains = self.best_of
         flat, extra = condition
@@ -380,8 +394,9 @@ class DiffusionLogits(LogitsModule):
         repeated = (flat.repeat_interleave(chains, 0), None if extra is None else extra.repeat_interleave(chains, 0))
         q_repeated = q_values.repeat_interleave(chains, 0)
         # every chain of best-of-n is noisy: n noise-free chains would be identical
-        logits = self.chain(repeated, self.sampler, self.sample_steps, True, q_repeated) * self.logit_scale
         mask = td["action_mask"].repeat_interleave(chains, 0)
+        logits = self.chain(repeated, self.sampler, self.sample_steps, True, q_repeated,
+                            mask=mask if self.centre else None) * self.logit_scale
         best_action = logits.masked_fill(~mask, -torch.inf).argmax(-1, keepdim=True)
         best = q_repeated.gather(1, best_action).view(n, chains).argmax(1)
         return logits[torch.arange(n, device=best.device) * chains + best]

@@ -22,4 +22,5 @@ diffusion:
   best_of: 1
   logit_scale: 10.0
   clip: 1.0
+  centre: false             # centre the denoised estimate over feasible actions before the clip
   prediction: x0            # denoiser output: x0 (the denoised logits) | epsilon

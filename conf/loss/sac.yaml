@@ -8,6 +8,7 @@ mask_weight: 1.0            # BCE of the mask predictor
 denoise_weight: 0.0         # DDPM loss on replay actions (diffusion agent; 0 = off)
 tau: 0.005                  # SoftUpdate of the target critics
 teacher_weight: 0.0          # expert iteration: cross-entropy towards a search teacher's actions (0 = off)
+teacher_confidence: 1.0      # a label stops pulling once the policy gives it this probability (1 = plain cross-entropy)
 teacher:                     # the teacher: decision-time critic search on a share of the collected states
   fraction: 0.25             # of each collected batch labelled
   start_frames: 500000       # no labels before (the critic must know something first)
