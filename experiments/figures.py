@@ -96,7 +96,7 @@ def curve(name: str, scalar: str):
 
 def training_curves() -> None:
     """Validation utilisation (deterministic policy, 200 held-out generated sequences) and the
-    actor loss against frames: the agents at scale (the shipped ones, with the search teacher,
+    actor loss against frames: the agents at scale (the shipped ones, with the search teacher, the centred chain,
     the categorical actor, PPO, the RS seeds) against the previous 40,000-frame agents (their best
     validation, a marker at their last frame) and the best-fit / lookahead lines."""
     import matplotlib.pyplot as plt
@@ -105,6 +105,8 @@ def training_curves() -> None:
     figure, axes = plt.subplots(2, len(DATASETS), figsize=(4.6 * len(DATASETS), 7.0))
     runs = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
             ("diffusion + search teacher", "paper-{d}-teacher", "tab:purple", "-"),
+            ("diffusion, centred chain", "paper-{d}-centre", "tab:cyan", "-"),
+            ("centred chain + teacher (confidence 0.5)", "paper-{d}-centre-teacher", "tab:pink", "-"),
             ("diffusion, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
             ("diffusion, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
             ("categorical", "categorical-paper-{d}", "tab:orange", "-"),

@@ -116,7 +116,10 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "paper-rs-teacher": "search teacher from 500k frames",
     "paper-cut1": "shipped configuration (CUT-1)",
     "paper-cut1-teacher": "search teacher from 500k frames (CUT-1)",
+    "paper-rs-centre": "chain centred before its clip",
+    "paper-rs-centre-teacher": "centred chain + search teacher (confidence 0.5) from 300k frames",
 }
+SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000)
 
 
@@ -147,7 +150,7 @@ def equal_frames_table() -> str:
         tested = f"{100 * test['utilization_mean']:.1f}% ({frames / 1e6:.1f}M)" if test else "–"
         lines.append(f"| `{run}` | {varies} | " + " | ".join("–" if v is None else f"{100 * v:.1f}%" for v in values)
                      + f" | {tested} |")
-        if run.startswith("paper-rs") and "teacher" not in run and values[-1] is not None:
+        if run in SEEDS and values[-1] is not None:
             seeds.append(100 * values[-1])
     if len(seeds) > 1:
         mean = sum(seeds) / len(seeds)
