@@ -7,7 +7,10 @@ through the harness' own :func:`binpack.evaluate.decision_latency` (batch 1, one
 test-file states) and writes ``experiments/results/latency.json``, which
 ``experiments/report.py`` prefers. Run it with nothing else running.
 
-    python experiments/latency.py [--decisions 300]
+    python experiments/latency.py [--decisions 300] [--only agents/paper-cut1 ...]
+
+``--only``: re-measure the entries whose key starts with one of these prefixes (e.g. an agent
+retrained since), keeping the others' measurements.
 """
 
 from __future__ import annotations
@@ -52,10 +55,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--decisions", type=int, default=300)
     parser.add_argument("--out", type=Path, default=RESULTS / "latency.json")
+    parser.add_argument("--only", nargs="*", help="key prefixes to re-measure (default: every entry)")
     args = parser.parse_args()
     # entries whose policies are gone (the previous agents, results/agents_v1) keep their measurement
     measured = json.loads(args.out.read_text())["latency"] if args.out.exists() else {}
     for key, (spec, env_config, data, options) in entries().items():
+        if args.only and not any(key.startswith(prefix) for prefix in args.only):
+            continue
         spec_path = ROOT / spec
         if spec.endswith(".pt") and not spec_path.exists():
             print(f"skip {key}: {spec} is not here", flush=True)
