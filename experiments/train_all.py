@@ -1,9 +1,7 @@
 """Train every agent of the experiments report (two at a time on this 2-core machine).
 
 Each run is ``python -m binpack.train`` with a committed config, in ``outputs/runs/<name>``;
-rerunning resumes unfinished runs from their ``checkpoint.pt`` and skips finished ones. A run
-of ``FORKS`` starts as a copy of another run's folder at the frames that run had finished (its
-``progress.json``), so two continuations of one checkpoint can be compared.
+rerunning resumes unfinished runs from their ``checkpoint.pt`` and skips finished ones.
 
     python experiments/train_all.py [--only paper-rs zhao-cut1 ...] [--parallel 2]
 """
@@ -13,7 +11,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -27,11 +24,10 @@ SETTINGS = {
 }
 FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
 BUDGET = {"paper-rs": 1_600_000, "paper-cut1": 2_800_000, "paper-cut2": 1_800_000,
-          "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,
+          "zhao-rs": 2_000_000, "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,
           "categorical-paper-rs": 600_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
-          "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000, "paper-cut2-teacher": 1_800_000}
-FORKS = {"paper-cut2-teacher": "paper-cut2"}  # run -> the finished run it continues (a copy of its folder)
+          "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000}
 
 
 def runs() -> dict[str, list[str]]:
@@ -56,8 +52,6 @@ def runs() -> dict[str, list[str]]:
     table["paper-rs-centre"] = centred
     table["paper-rs-centre-teacher"] = [*centred, "loss.teacher_weight=1", "loss.teacher_confidence=0.5",
                                         "loss.teacher.start_frames=300000"]
-    # the shipped CUT-2 agent continued with the teacher (confidence 0.5) from its 1.2M frames
-    table["paper-cut2-teacher"] = [*table["paper-cut2"], "loss.teacher_weight=1", "loss.teacher_confidence=0.5"]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 
@@ -74,25 +68,12 @@ def finished(name: str, overrides: list[str]) -> bool:
     return path.exists() and json.loads(path.read_text())["frames"] >= frames
 
 
-def fork(name: str) -> None:
-    """The first start of a fork: a copy of its parent's finished run folder (wandb files left out)."""
-    parent, target = ROOT / "outputs" / "runs" / FORKS[name], ROOT / "outputs" / "runs" / name
-    if target.exists():
-        return
-    if not (parent / "progress.json").exists():
-        raise SystemExit(f"{name} continues {FORKS[name]}, which has not finished (no {parent / 'progress.json'})")
-    shutil.copytree(parent, target, ignore=shutil.ignore_patterns("wandb"))
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
     parser.add_argument("--parallel", type=int, default=2)
     args = parser.parse_args()
     queue = [(name, overrides) for name, overrides in runs().items() if not args.only or name in args.only]
-    for name, _ in queue:  # before any parent in the queue trains further
-        if name in FORKS:
-            fork(name)
     queue = [(n, o) for n, o in queue if not finished(n, o)]
     running: list[tuple[str, subprocess.Popen]] = []
     while queue or running:
