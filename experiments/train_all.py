@@ -23,7 +23,7 @@ SETTINGS = {
     "zhao2": ["env.orientations=2", "env.support=zhao"],
 }
 FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
-BUDGET = {"paper-rs": 1_600_000, "paper-cut1": 2_800_000, "paper-cut2": 2_400_000,
+BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_000,
           "zhao-rs": 2_000_000, "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,
           "categorical-paper-rs": 600_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
