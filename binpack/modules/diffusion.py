@@ -344,7 +344,8 @@ class DiffusionLogits(LogitsModule):
 
     def denoising_loss(self, td: TensorDictBase, x0: torch.Tensor) -> torch.Tensor:
         """The DDPM loss for targets ``x0`` (N, A) at random steps (on x_0 or on the noise,
-        following ``prediction``), for a flat tensordict."""
+        following ``prediction``; the x_0 estimate clipped, and with ``centre`` centred, as in
+        the chain), for a flat tensordict."""
         flat, extra = self.condition(self.observe(td))
         t = torch.randint(0, self.schedule.steps, (x0.shape[0],), device=x0.device)
         noise = torch.randn_like(x0)
@@ -380,13 +381,13 @@ class DiffusionLogits(LogitsModule):
         if self.best_of == 1 or self.critic is None:
             raw = self.chain(condition, self.sampler, self.sample_steps, noise, q_values, mask=mask) * self.logit_scale
         else:
-            raw = self.best_chain(td, condition, q_values, mask)
+            raw = self.best_chain(td, condition, q_values)
         out = self.finish(td, observation, raw, flat)
         if isinstance(noise, torch.Tensor):
             out["chain_noise"] = noise
         return out
 
-    def best_chain(self, td: TensorDictBase, condition, q_values: torch.Tensor, mask=None) -> torch.Tensor:
+    def best_chain(self, td: TensorDictBase, condition, q_values: torch.Tensor) -> torch.Tensor:
         """Best-of-n: the logits of the chain whose best feasible action has the highest Q."""
         chains = self.best_of
         flat, extra = condition
