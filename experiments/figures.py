@@ -96,8 +96,8 @@ def curve(name: str, scalar: str):
 
 def training_curves() -> None:
     """Validation utilisation (deterministic policy, 200 held-out generated sequences) and the
-    actor loss against frames: the agents at scale (the shipped ones, with the search teacher, the centred chain,
-    the categorical actor, PPO, the RS seeds) against the previous 40,000-frame agents (their best
+    actor loss against frames: the agents at scale (the shipped ones, with the search teacher,
+    the centred chain, the categorical actor, PPO, the RS seeds) against the previous 40,000-frame agents (their best
     validation, a marker at their last frame) and the best-fit / lookahead lines."""
     import matplotlib.pyplot as plt
 
