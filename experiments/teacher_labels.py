@@ -41,7 +41,8 @@ def main() -> None:
     for spec in args.runs:
         name, _, file = spec.partition(":")
         path = ROOT / "outputs" / "runs" / name / (file or "best.pt")
-        dataset = load_checkpoint(path)["config"]["env"]["dataset"]
+        trained = load_checkpoint(path)
+        dataset = trained["config"]["env"]["dataset"]
 
         def env(batch_size=args.num):
             return PackingEnv(batch_size=batch_size, items=dataset, orientations=6, support="com", seed=7777,
@@ -57,7 +58,7 @@ def main() -> None:
         search = policy_from_checkpoint(path, env(1), search=SEARCH)
         policies = {"actor": actor, "actor, sampling": sampling(actor),
                     "search": search, "search on sampled proposals (the training labels)": sampling(search)}
-        row = {"checkpoint": str(path.relative_to(ROOT)), "frames": load_checkpoint(path)["progress"]["frames"]}
+        row = {"checkpoint": str(path.relative_to(ROOT)), "frames": trained["progress"]["frames"]}
         for label, policy in policies.items():
             records, _ = run_episodes(policy, env(), args.num, progress=False)
             row[label] = sum(r.utilization for r in records) / len(records)

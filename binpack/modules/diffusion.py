@@ -370,7 +370,7 @@ class DiffusionLogits(LogitsModule):
         observation = self.observe(td)
         condition = self.condition(observation)
         flat = condition[0]
-        mask = td["action_mask"] if self.centre else None
+        mask = td["action_mask"]
         if train:
             raw = self.chain(condition, self.train_sampler, self.train_steps, mask=mask) * self.logit_scale
             return self.finish(td, observation, raw, flat)
@@ -396,8 +396,7 @@ class DiffusionLogits(LogitsModule):
         q_repeated = q_values.repeat_interleave(chains, 0)
         # every chain of best-of-n is noisy: n noise-free chains would be identical
         mask = td["action_mask"].repeat_interleave(chains, 0)
-        logits = self.chain(repeated, self.sampler, self.sample_steps, True, q_repeated,
-                            mask=mask if self.centre else None) * self.logit_scale
+        logits = self.chain(repeated, self.sampler, self.sample_steps, True, q_repeated, mask=mask) * self.logit_scale
         best_action = logits.masked_fill(~mask, -torch.inf).argmax(-1, keepdim=True)
         best = q_repeated.gather(1, best_action).view(n, chains).argmax(1)
         return logits[torch.arange(n, device=best.device) * chains + best]
