@@ -109,16 +109,16 @@ def replay_bytes_per_transition() -> dict:
     from hydra import compose, initialize_config_dir
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from binpack.factory import make_agent, make_env, stored_transitions
+    from binpack.factory import make_agent, make_collection_env, stored_transitions
     from binpack.objectives import n_step_transitions
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
         cfg = compose("train", overrides=["+experiment=scale_diffusion", "env=rs", "logger.wandb=false"])
-    env = make_env(cfg, batch_size=8)
-    actor, _ = make_agent(cfg, env)
+    env = make_collection_env(cfg, batch_size=8, seed=0)
+    actor, _ = make_agent(cfg, env.base_env)
     with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
         batch = env.rollout(4, actor, break_when_any_done=False)
-    stored = stored_transitions(n_step_transitions(batch, cfg.loss.n_steps, cfg.loss.gamma), env.container)
+    stored = stored_transitions(n_step_transitions(batch, cfg.loss.n_steps, cfg.loss.gamma), env.base_env.container)
     per_key = {"/".join(key if isinstance(key, tuple) else (key,)): value[0].numel() * value.element_size()
                for key, value in stored.items(include_nested=True, leaves_only=True)}
     total = sum(per_key.values())

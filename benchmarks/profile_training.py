@@ -7,8 +7,10 @@ profiles the last one with cProfile (the top entries by own time):
 * ``wide``: encoder (16, 32, 32), denoiser width 64, two critics with their own encoders, critic
   width 128;
 * ``shared critic``: the same with one encoder for both critic heads, critic width 64;
+* ``features recomputed``: the tuned networks below, with the candidate features computed
+  by the policy and again by the loss for every replayed state (``collector.candidate_features=false``);
 * ``tuned``: encoder (16, 32), denoiser width 32, shared critic encoder, critic width 64 (the
-  ``scale`` config).
+  ``scale`` config), the candidate features computed once per collected state.
 
     python benchmarks/profile_training.py --out benchmarks/results/profile.json
 """
@@ -30,6 +32,7 @@ VARIANTS = {
     "wide": ["agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=128",
              "agent.shared_critic_encoder=false"],
     "shared critic": ["agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=64"],
+    "features recomputed": ["collector.candidate_features=false"],
     "tuned": [],
 }
 

@@ -28,14 +28,22 @@ from tensordict import TensorDictBase
 from binpack.config import env_kwargs
 from binpack.config import plain as _plain
 from binpack.envs import PackingEnv
-from binpack.modules import CategoricalLogits, DiffusionLogits, MaskPredictor, TwinQCritic, ValueNetwork, make_actor
+from binpack.modules import (
+    CandidateFeatures,
+    CategoricalLogits,
+    DiffusionLogits,
+    MaskPredictor,
+    TwinQCritic,
+    ValueNetwork,
+    make_actor,
+)
 from binpack.modules.policy import num_actions
 from binpack.objectives import PackingSACLoss
 
 AGENTS = ("diffusion", "categorical")
 CRITICS = ("twin_q", "value")
 LOSSES = ("sac", "ppo")
-STORED_KEYS = ("height_map", "items", "action_mask", "candidates")
+STORED_KEYS = ("height_map", "items", "action_mask", "candidates", "candidate_features")
 
 
 def make_env(cfg, batch_size: int, seed: int | None = None, items=None) -> PackingEnv:
@@ -49,6 +57,19 @@ def make_env(cfg, batch_size: int, seed: int | None = None, items=None) -> Packi
         **{key: value for key, value in options.items() if value is not None},
         **env_kwargs(env_cfg),
     )
+
+
+def make_collection_env(cfg, batch_size: int, seed: int):
+    """The env a collector steps: :func:`make_env`, in ``candidates`` mode with
+    ``collector.candidate_features`` the :class:`~binpack.modules.CandidateFeatures` transform, so
+    the features of each collected state are computed once (the policy reads them, the replay
+    stores them for the loss)."""
+    from torchrl.envs import TransformedEnv
+
+    env = make_env(cfg, batch_size, seed=seed)
+    if env.action_mode != "candidates" or not cfg.get("collector", {}).get("candidate_features", True):
+        return env
+    return TransformedEnv(env, CandidateFeatures(env.container, max_side=int(env.source.side_range[1])))
 
 
 def agent_dims(env: PackingEnv) -> dict:
@@ -168,7 +189,7 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
     envs, workers = collector_cfg.envs, collector_cfg.workers
 
     def env_factory(offset: int):
-        return EnvCreator(lambda: make_env(cfg, envs, seed=env_seed + offset))
+        return EnvCreator(lambda: make_collection_env(cfg, envs, seed=env_seed + offset))
 
     common = dict(
         frames_per_batch=frames_per_batch(cfg),
@@ -183,7 +204,7 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
     if collector_cfg.backend != "local":
         raise ValueError(f"unknown collector.backend {collector_cfg.backend!r}; expected 'local' or 'ray'")
     if workers == 1:
-        return Collector(make_env(cfg, envs, seed=env_seed), policy, **common)
+        return Collector(make_collection_env(cfg, envs, seed=env_seed), policy, **common)
     return MultiSyncCollector(
         # cat_results=0: [workers * envs, T], worker-major rows (the layout of the Ray backend)
         [env_factory(1000 * i) for i in range(workers)], policy, **common, cat_results=0
@@ -209,8 +230,9 @@ def make_replay_buffer(cfg, size: int | None = None):
 
 def stored_transitions(batch: TensorDictBase, container) -> TensorDictBase:
     """The keys a transition needs, flat, in compact dtypes: the networks read ``height_map``,
-    ``items`` and ``candidates`` (small ints, stored as uint8 when the container allows) and
-    ``action_mask``, never the float ``state`` planes they rebuild from them."""
+    ``items`` and ``candidates`` (small ints, stored as uint8 when the container allows),
+    ``action_mask`` and, when the collection env wrote them, ``candidate_features`` (fractions,
+    stored as float16), never the float ``state`` planes they rebuild from them."""
     batch = batch.reshape(-1)
     dtype = torch.uint8 if max(container) <= 255 else torch.int16
     observation = [k for k in STORED_KEYS if k in batch.keys()]
@@ -218,10 +240,10 @@ def stored_transitions(batch: TensorDictBase, container) -> TensorDictBase:
                                        if k in batch.keys()]
     keys += [("next", k) for k in observation] + [("next", k) for k in ("reward", "terminated", "done")]
     out = batch.select(*keys)
+    compact = {"action_mask": torch.bool, "candidate_features": torch.float16}
     for key in observation:
-        if key != "action_mask":
-            out.set(key, out[key].to(dtype))
-            out.set(("next", key), out["next", key].to(dtype))
+        out.set(key, out[key].to(compact.get(key, dtype)))
+        out.set(("next", key), out["next", key].to(compact.get(key, dtype)))
     return out
 
 

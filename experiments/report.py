@@ -5,8 +5,9 @@ the agent evaluations (``experiments/results/agents/*.json``), the decision late
 in one quiet pass (``experiments/results/latency.json``, preferred over the evaluations' own
 when present; see ``experiments/latency.py``) and the published figures
 (:mod:`binpack.published`), and rewrites the blocks between ``<!-- table:NAME -->`` and
-``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper``, ``zhao``, or
-``physics``, the latter copied from ``results/physics/table.md``).
+``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper``, ``zhao``,
+``equal_frames``, ``zhao_pilots`` (validation curves, ``results/curves/*.json``) or ``physics``,
+the latter copied from ``results/physics/table.md``).
 
     python experiments/report.py
 """
@@ -74,7 +75,7 @@ def paper_table() -> str:
         ("**diffusion actor**, SAC at scale, DDPM T = 100", diffusion, "DDPM T=100", "agents"),
         ("**diffusion actor**, SAC at scale, critic best of 8", diffusion, "best of 8", "agents"),
         ("**diffusion actor**, SAC at scale, decision-time critic search", diffusion, "critic search", "agents"),
-        ("**categorical actor**, SAC at scale (600k frames)", {"rs": "categorical-paper-rs"}, "trained chain", "agents"),
+        ("**categorical actor**, SAC at scale", {"rs": "categorical-paper-rs"}, "trained chain", "agents"),
         ("categorical actor, PPO at scale", {"rs": "ppo-paper-rs"}, "trained chain", "agents"),
         ("previous diffusion agents (40k frames, DDIM 5)", diffusion, "trained chain", "agents_v1"),
         ("previous categorical agents (40k frames)", {d: f"categorical-paper-{d}" for d in DATASETS}, "trained chain",
@@ -119,8 +120,14 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "paper-rs-centre": "chain centred before its clip",
     "paper-rs-centre-teacher": "centred chain + search teacher (confidence 0.5) from 300k frames",
 }
+ZHAO_PILOTS = {  # run -> what it varies against zhao-cut1 (Zhao setting, 1 orientation)
+    "zhao-cut1": "shipped configuration",
+    "zhao-cut1-wide": "wider actor and critic (encoder 16-32-32, widths 64 / 128)",
+    "zhao-cut1-rr4": "replay ratio 4 (four sampled transitions per frame)",
+}
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
-CHECKPOINTS = (200_000, 400_000, 600_000)
+CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
+ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 800_000, 1_000_000)
 
 
 def validation_at(run: str, frames: int) -> float | None:
@@ -133,15 +140,20 @@ def validation_at(run: str, frames: int) -> float | None:
     return points[0] if points else None
 
 
-def equal_frames_table() -> str:
-    """Validation utilisation (200 generated sequences, seed 7777) of the paper-setting runs at
-    the same frame counts, the spread of the RS seeds, and each run's test result."""
-    head = " | ".join(f"{f // 1000}k" for f in CHECKPOINTS)
+def frames_label(frames: int) -> str:
+    return f"{frames // 1000}k" if frames < 1_000_000 else f"{frames / 1e6:.1f}M"
+
+
+def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...], seeds: tuple[str, ...] = (),
+                       seed_frames: int = 600_000) -> str:
+    """Validation utilisation (200 generated sequences, seed 7777) of ``runs`` at the same frame
+    counts, the spread of the ``seeds`` runs at ``seed_frames``, and each run's test result."""
+    head = " | ".join(frames_label(f) for f in checkpoints)
     lines = [f"| run | varies | validation at {head} | test (best.pt, frames when saved) |",
-             "|---|---|" + "---|" * len(CHECKPOINTS) + "---|"]
-    seeds = []
-    for run, varies in EQUAL_FRAMES.items():
-        values = [validation_at(run, f) for f in CHECKPOINTS]
+             "|---|---|" + "---|" * len(checkpoints) + "---|"]
+    at_seed_frames = []
+    for run, varies in runs.items():
+        values = [validation_at(run, f) for f in checkpoints]
         if all(v is None for v in values):
             continue
         test = agent(run, "trained chain")
@@ -150,20 +162,25 @@ def equal_frames_table() -> str:
         tested = f"{100 * test['utilization_mean']:.1f}% ({frames / 1e6:.1f}M)" if test else "–"
         lines.append(f"| `{run}` | {varies} | " + " | ".join("–" if v is None else f"{100 * v:.1f}%" for v in values)
                      + f" | {tested} |")
-        if run in SEEDS and values[-1] is not None:
-            seeds.append(100 * values[-1])
-    if len(seeds) > 1:
-        mean = sum(seeds) / len(seeds)
-        spread = (sum((v - mean) ** 2 for v in seeds) / (len(seeds) - 1)) ** 0.5
-        lines.append(f"| RS seeds 0-{len(seeds) - 1} | mean ± std at {CHECKPOINTS[-1] // 1000}k | "
-                     + " | " * (len(CHECKPOINTS) - 1) + f"{mean:.1f}% ± {spread:.1f} | |")
+        if run in seeds and validation_at(run, seed_frames) is not None:
+            at_seed_frames.append(100 * validation_at(run, seed_frames))
+    if len(at_seed_frames) > 1:
+        mean = sum(at_seed_frames) / len(at_seed_frames)
+        spread = (sum((v - mean) ** 2 for v in at_seed_frames) / (len(at_seed_frames) - 1)) ** 0.5
+        column = checkpoints.index(seed_frames)
+        cells = [""] * len(checkpoints)
+        cells[column] = f"{mean:.1f}% ± {spread:.1f}"
+        lines.append(f"| RS seeds 0-{len(at_seed_frames) - 1} | mean ± std at {frames_label(seed_frames)} | "
+                     + " | ".join(cells) + " | |")
     return "\n".join(lines) + "\n"
 
 
 def main() -> None:
     text = README.read_text()
     physics = RESULTS / "physics" / "table.md"
-    tables = [("paper", paper_table()), ("zhao", zhao_table()), ("equal_frames", equal_frames_table())]
+    tables = [("paper", paper_table()), ("zhao", zhao_table()),
+              ("equal_frames", equal_frames_table(EQUAL_FRAMES, CHECKPOINTS, SEEDS)),
+              ("zhao_pilots", equal_frames_table(ZHAO_PILOTS, ZHAO_CHECKPOINTS))]
     if physics.exists():
         tables.append(("physics", physics.read_text()))
     for name, table in tables:

@@ -25,7 +25,7 @@ SETTINGS = {
 FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
 BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_000,
           "zhao-rs": 2_000_000, "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,
-          "categorical-paper-rs": 600_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
+          "categorical-paper-rs": 2_400_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000}
 
@@ -52,6 +52,11 @@ def runs() -> dict[str, list[str]]:
     table["paper-rs-centre"] = centred
     table["paper-rs-centre-teacher"] = [*centred, "loss.teacher_weight=1", "loss.teacher_confidence=0.5",
                                         "loss.teacher.start_frames=300000"]
+    # the Zhao CUT gap: a wider actor and critic (the profile's "wide" widths), and four sampled
+    # transitions per collected frame instead of one; each against zhao-cut1's first 1,000,000 frames
+    zhao_cut1 = [*diffusion, "env=cut1", *SETTINGS["zhao"]]
+    table["zhao-cut1-wide"] = [*zhao_cut1, "agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=128"]
+    table["zhao-cut1-rr4"] = [*zhao_cut1, "optim.replay_ratio=4"]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 

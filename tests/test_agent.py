@@ -314,6 +314,38 @@ def test_candidate_features_match_the_grid_contact_and_waste():
             assert features[n, k, 5] == pytest.approx(float((zc - footprint).sum()) / (lx * ly * 10), abs=1e-6)
 
 
+def test_collected_candidate_features_are_the_networks_own_and_survive_the_replay():
+    """The collection env's CandidateFeatures transform writes, on reset (episodes end in this
+    CUT-1 rollout) and after every step, exactly what the networks compute from the height map;
+    the replay keeps them as float16, and the SAC loss on them is the loss that computes them."""
+    from omegaconf import OmegaConf
+    from torchrl.envs.utils import check_env_specs
+
+    from binpack.factory import make_collection_env, stored_transitions
+
+    cfg = OmegaConf.create({"env": {"items": "cut1", "container": [10, 10, 10], "orientations": 2,
+                                    "support": "zhao", "action_mode": "candidates", "num_candidates": 16}})
+    env = make_collection_env(cfg, batch_size=4, seed=3)
+    check_env_specs(env)
+    td = env.rollout(40, break_when_any_done=False)
+    assert td["next", "done"].sum() >= 2
+    for states in (td, td["next"]):
+        expected = candidate_placement_features(states["height_map"].reshape(-1, 10, 10),
+                                                states["candidates"].reshape(-1, 16, 6), (10, 10, 10))
+        assert torch.equal(states["candidate_features"].reshape(expected.shape), expected)
+    stored = stored_transitions(td, env.base_env.container)
+    assert stored["candidate_features"].dtype == stored["next", "candidate_features"].dtype == torch.float16
+    agent = {"name": "diffusion", **SMALL, "hidden": 16, "diffusion": {"steps": 5, "train_steps": 5}}
+    actor, critic = build_agent(agent, agent_dims(env.base_env))
+    loss = PackingSACLoss(actor, critic)
+    torch.manual_seed(0)
+    cached = loss(stored)
+    torch.manual_seed(0)
+    recomputed = loss(stored.exclude("candidate_features", ("next", "candidate_features")))
+    for key in ("loss_qvalue", "loss_actor", "entropy"):
+        assert float(cached[key]) == pytest.approx(float(recomputed[key]), rel=1e-3, abs=1e-4), key
+
+
 def test_prior_makes_a_fresh_actor_act_like_best_fit():
     from binpack.heuristics import make_heuristic
 

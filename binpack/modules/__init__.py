@@ -10,7 +10,13 @@ from binpack.modules.critic import CandidateScorer, QValueNetwork, TwinQCritic, 
 from binpack.modules.diffusion import DiffusionLogits, NoiseSchedule
 from binpack.batched import EnvShape, PackingModule
 from binpack.modules.encoder import Observation, StateEncoder, state_planes
-from binpack.modules.features import CANDIDATE_FEATURES, PLANES, PlacementPlanes, candidate_placement_features
+from binpack.modules.features import (
+    CANDIDATE_FEATURES,
+    PLANES,
+    CandidateFeatures,
+    PlacementPlanes,
+    candidate_placement_features,
+)
 from binpack.modules.policy import MASKED_LOGIT, LogitsModule, MaskPredictor, logits_module_of, make_actor, masked_logits
 
 __all__ = [
@@ -32,6 +38,7 @@ __all__ = [
     "TwinQCritic",
     "ValueNetwork",
     "candidate_placement_features",
+    "CandidateFeatures",
     "logits_module_of",
     "make_actor",
     "masked_logits",

@@ -17,6 +17,9 @@ lz) of the env's ``candidates`` key by ``CANDIDATE_FEATURES``:
 
 Padding candidates (sizes 0) get zeros. The cost is one gather over each candidate's
 footprint and edges, not a pass over the whole grid, so replayed states are cheap to describe.
+:class:`CandidateFeatures` is the same as a TorchRL transform: appended to a training env, it
+writes ``candidate_features`` into every observation, so the features of a state are computed
+once when it is collected, not again by the policy and at each replay of it.
 
 :class:`PlacementPlanes` gives grid-mode encoders, for every orientation o and cell (x, y),
 planes describing the placement (o, x, y) of the current item: ``mask`` (the env's
@@ -28,6 +31,12 @@ Example:
     >>> corner = torch.tensor([[[0, 0, 0, 2, 2, 2]]])  # a 2x2x2 box in the corner of a 4^3 bin
     >>> [round(v, 3) for v in candidate_placement_features(hmap, corner, (4, 4, 4))[0, 0].tolist()]
     [0.0, 0.5, 1.0, 0.6, 0.5, 0.0, 0.0]
+    >>> from binpack.envs import PackingEnv
+    >>> from torchrl.envs import TransformedEnv
+    >>> env = TransformedEnv(PackingEnv(batch_size=2, action_mode="candidates"),
+    ...                      CandidateFeatures((10, 10, 10), max_side=5))
+    >>> env.reset()["candidate_features"].shape
+    torch.Size([2, 64, 7])
     >>> planes = PlacementPlanes((4, 4, 4), orientations=1, names=("mask", "height", "contact"))
     >>> planes(hmap, torch.tensor([[2, 2, 2]]), torch.ones(1, 16, dtype=torch.bool)).shape
     torch.Size([1, 3, 4, 4])
@@ -40,6 +49,7 @@ from typing import Sequence
 import torch
 from torch import nn
 from torch.nn import functional as F
+from torchrl.envs.transforms import Transform
 
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
 from binpack.heuristics.base import Placements
@@ -103,6 +113,53 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
         wells.float() / (2 * (lx + ly) * H).clamp(min=1),
     ]
     return torch.stack(features, -1) * real.unsqueeze(-1)
+
+
+class CandidateFeatures(Transform):
+    """TorchRL transform: ``candidate_features`` (..., K, len(CANDIDATE_FEATURES)) float32 of
+    the observation's ``height_map`` and ``candidates``, on reset and after every step (any batch
+    shape). The networks read the key when it is present and compute the same values otherwise.
+    A partial reset recomputes only the states that changed since the step before it."""
+
+    def __init__(self, container: Sequence[int], max_side: int | None = None) -> None:
+        super().__init__(in_keys=["height_map", "candidates"], out_keys=["candidate_features"])
+        self.container_size = tuple(int(v) for v in container)
+        self.max_side = max_side
+        self._last: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+
+    def _features(self, height_map: torch.Tensor, candidates: torch.Tensor) -> torch.Tensor:
+        flat = candidate_placement_features(height_map.reshape(-1, *height_map.shape[-2:]),
+                                            candidates.reshape(-1, *candidates.shape[-2:]),
+                                            self.container_size, self.max_side)
+        return flat.view(*candidates.shape[:-1], flat.shape[-1])
+
+    def _call(self, next_tensordict):
+        height_map, candidates = next_tensordict["height_map"], next_tensordict["candidates"]
+        features = self._features(height_map, candidates)
+        self._last = (height_map.clone(), candidates.clone(), features)
+        return next_tensordict.set("candidate_features", features)
+
+    def _reset(self, tensordict, tensordict_reset):
+        height_map, candidates = tensordict_reset["height_map"], tensordict_reset["candidates"]
+        if self._last is None or self._last[0].shape != height_map.shape:
+            return self._call(tensordict_reset)
+        last_map, last_candidates, features = self._last
+        batch = candidates.dim() - 2
+        changed = (last_map != height_map).flatten(batch).any(-1) | (last_candidates != candidates).flatten(batch).any(-1)
+        features = features.clone()
+        if changed.any():
+            features[changed] = self._features(height_map[changed], candidates[changed])
+        self._last = (height_map.clone(), candidates.clone(), features)
+        return tensordict_reset.set("candidate_features", features)
+
+    def transform_observation_spec(self, observation_spec):
+        from torchrl.data import Bounded
+
+        candidates = observation_spec["candidates"]
+        observation_spec["candidate_features"] = Bounded(
+            0.0, 1.0, (*candidates.shape[:-1], len(CANDIDATE_FEATURES)), dtype=torch.float32,
+            device=candidates.device)
+        return observation_spec
 
 
 class PlacementPlanes(nn.Module):

@@ -7,6 +7,9 @@ envs: 16
 steps: 16
 total_frames: 100000        # the paper: 1,000 epochs of at most 100 steps
 init_frames: 2000           # transitions stored before the first SAC update
+candidate_features: true    # candidates mode: the env computes each state's candidate features once
+                            # (CandidateFeatures transform); the policy and the loss read them and
+                            # the replay stores them (float16). false: recomputed at each use
 # backend=ray only (binpack.distributed; the local backend ignores these):
 ray_address: null           # null: start a private local Ray instance; "auto": join the cluster of
                             # `ray start` on this machine (or RAY_ADDRESS); "host:port": a head node
