@@ -16,7 +16,8 @@ current policy from batched envs; then
 * ``loss=sac``: turn them into ``loss.n_steps``-step transitions, store them compactly in the
   replay buffer, and once ``collector.init_frames`` are stored run as many SAC updates of
   ``optim.batch_size`` as ``optim.replay_ratio`` (sampled transitions per collected frame)
-  asks for, soft-updating the target critics after each;
+  asks for, soft-updating the target critics after each (the critic alone before
+  ``optim.actor_start_frames``);
 * ``loss=ppo``: compute GAE advantages on the batch and run ``loss.epochs`` passes of
   ``ClipPPOLoss`` over it in minibatches of ``optim.batch_size``;
 
@@ -120,9 +121,12 @@ class SACLearner:
             return {}
         self.credit += batch.numel() * cfg.optim.replay_ratio / cfg.optim.batch_size
         metrics: dict[str, float] = {}
+        critic_only = progress["frames"] < cfg.optim.get("actor_start_frames", 0)
         while self.credit >= 1:
             self.credit -= 1
             terms = self.loss(self.buffer.sample().to(cfg.device))
+            if critic_only:
+                terms = {key: value for key, value in terms.items() if not key.startswith("loss_") or key == "loss_qvalue"}
             optimize(terms, self.optimizers, self.parameters, cfg.optim.grad_clip)
             self.target_updater.step()
             progress["updates"] += 1

@@ -123,7 +123,7 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
 ZHAO_PILOTS = {  # run -> what it varies against zhao-cut1 (Zhao setting, 1 orientation)
     "zhao-cut1": "shipped configuration",
     "zhao-cut1-wide": "wider actor and critic (encoder 16-32-32, widths 64 / 128)",
-    "zhao-cut1-rr4": "replay ratio 4 (four sampled transitions per frame)",
+    "zhao-cut1-critic-first": "the critic alone for the first 300k frames",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)

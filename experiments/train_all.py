@@ -52,11 +52,12 @@ def runs() -> dict[str, list[str]]:
     table["paper-rs-centre"] = centred
     table["paper-rs-centre-teacher"] = [*centred, "loss.teacher_weight=1", "loss.teacher_confidence=0.5",
                                         "loss.teacher.start_frames=300000"]
-    # the Zhao CUT gap: a wider actor and critic (the profile's "wide" widths), and four sampled
-    # transitions per collected frame instead of one; each against zhao-cut1's first 1,000,000 frames
+    # the Zhao CUT gap, each against zhao-cut1's first 1,000,000 frames: a wider actor and critic
+    # (the profile's "wide" widths); the critic alone for the first 300,000 frames (the actor
+    # stays the soft best fit of its prior meanwhile)
     zhao_cut1 = [*diffusion, "env=cut1", *SETTINGS["zhao"]]
     table["zhao-cut1-wide"] = [*zhao_cut1, "agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=128"]
-    table["zhao-cut1-rr4"] = [*zhao_cut1, "optim.replay_ratio=4"]
+    table["zhao-cut1-critic-first"] = [*zhao_cut1, "optim.actor_start_frames=300000"]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 

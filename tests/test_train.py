@@ -161,3 +161,23 @@ def test_a_search_teacher_labels_states_and_trains_the_actor_towards_them(tmp_pa
     assert result.returncode == 0, result.stderr[-3000:]
     rows = (run / "logs" / "csv" / "scalars" / "loss_teacher.csv").read_text().split()
     assert rows and all(float(row.split(",")[1]) > 0 for row in rows)
+
+
+@pytest.mark.slow
+def test_before_actor_start_frames_only_the_critic_learns(tmp_path):
+    """optim.actor_start_frames: the updates before it leave the actor and the temperature as
+    initialised (the same as a run of the same seed that made no update) and train the critic."""
+    candidates = ["env=rs", "env.action_mode=candidates", "env.num_candidates=16", "agent=categorical",
+                  "agent.planes=[]", "agent.prior_scale=20", "validation.every_frames=100000"]
+    untrained = train(tmp_path / "untrained", *candidates, "collector.total_frames=64", "collector.init_frames=100000")
+    critic_only = train(tmp_path / "critic_only", *candidates, "collector.total_frames=256",
+                        "optim.actor_start_frames=100000")
+    for result in (untrained, critic_only):
+        assert result.returncode == 0, result.stderr[-3000:]
+    before = load_checkpoint(tmp_path / "untrained" / "final.pt")
+    after = load_checkpoint(tmp_path / "critic_only" / "final.pt")
+    assert before["progress"]["updates"] == 0 < after["progress"]["updates"]
+    for name, value in before["actor"].items():
+        assert torch.equal(value, after["actor"][name]), name
+    assert torch.equal(before["loss"]["log_alpha"], after["loss"]["log_alpha"])
+    assert any(not torch.equal(value, after["critic"][name]) for name, value in before["critic"].items())

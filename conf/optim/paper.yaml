@@ -5,3 +5,5 @@ alpha_lr: 3.0e-4
 batch_size: 64
 replay_ratio: 4.0           # sampled transitions per collected frame (SAC): 16 updates of 64 per 256 frames
 grad_clip: 10.0
+actor_start_frames: 0       # SAC: before this many frames only the critic learns (the actor, its
+                            # temperature and chain stay as initialised: with the best-fit prior, a soft best fit)
