@@ -122,7 +122,7 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
 }
 ZHAO_PILOTS = {  # run -> what it varies against zhao-cut1 (Zhao setting, 1 orientation)
     "zhao-cut1": "shipped configuration",
-    "zhao-cut1-wide": "wider actor and critic (encoder 16-32-32, widths 64 / 128)",
+    "zhao-cut1-ppo": "PPO with the categorical actor (on-policy, as Zhao et al.)",
     "zhao-cut1-critic-first": "the critic alone for the first 300k frames",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")

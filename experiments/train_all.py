@@ -26,7 +26,7 @@ FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores
 BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_000,
           "zhao-rs": 2_000_000, "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,
           "categorical-paper-rs": 2_400_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
-          "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
+          "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000, "ppo-diffusion-paper-rs": 400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000}
 
 
@@ -52,12 +52,17 @@ def runs() -> dict[str, list[str]]:
     table["paper-rs-centre"] = centred
     table["paper-rs-centre-teacher"] = [*centred, "loss.teacher_weight=1", "loss.teacher_confidence=0.5",
                                         "loss.teacher.start_frames=300000"]
-    # the Zhao CUT gap, each against zhao-cut1's first 1,000,000 frames: a wider actor and critic
-    # (the profile's "wide" widths); the critic alone for the first 300,000 frames (the actor
-    # stays the soft best fit of its prior meanwhile)
-    zhao_cut1 = [*diffusion, "env=cut1", *SETTINGS["zhao"]]
-    table["zhao-cut1-wide"] = [*zhao_cut1, "agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=128"]
-    table["zhao-cut1-critic-first"] = [*zhao_cut1, "optim.actor_start_frames=300000"]
+    # PPO with the paper's actor: the diffusion chain (DDIM 5), its noise stored with each
+    # transition so the log-probability of a stored action is exact
+    table["ppo-diffusion-paper-rs"] = ["+experiment=scale_ppo", "agent=diffusion", "agent.diffusion.sampler=ddim",
+                                       "agent.diffusion.sample_steps=5", "agent.diffusion.train_steps=5", "env=rs",
+                                       *SETTINGS["paper"]]
+    # the Zhao CUT gap, each against zhao-cut1's first 1,000,000 frames: on-policy (PPO, the
+    # categorical actor: Zhao et al. trained on-policy); the critic alone for the first 300,000
+    # frames (the actor stays the soft best fit of its prior meanwhile)
+    zhao_cut1 = ["env=cut1", *SETTINGS["zhao"]]
+    table["zhao-cut1-ppo"] = ["+experiment=scale_ppo", "agent=categorical", *zhao_cut1]
+    table["zhao-cut1-critic-first"] = [*diffusion, *zhao_cut1, "optim.actor_start_frames=300000"]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 
