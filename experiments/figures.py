@@ -1,8 +1,9 @@
 """Figures of the experiments report, from the committed runs' logs and evaluations.
 
 * ``training_curves.png``: held-out validation utilisation and the actor loss (the paper's
-  Fig. 7) against frames, per dataset, for the runs at scale against the previous agents, from
-  ``results/curves/*.json`` (collected from ``outputs/runs/*/logs/csv`` when those exist);
+  Fig. 7) against frames, per dataset, for the paper-setting runs at scale against the previous
+  agents, from ``results/curves/*.json`` (collected from ``outputs/runs/*/logs/csv`` when those
+  exist); ``zhao_curves.png``: the same for the Zhao-setting runs (1 and 2 orientations, pilots);
 * ``packings.png``: one packing per dataset by the diffusion agent (the paper's Fig. 8);
 * ``cut2_steps.png``: a step sequence on CUT-2 (the paper's Fig. 9);
   both from the agent evaluations' ``placements.jsonl``.
@@ -59,24 +60,32 @@ def collect_curves(every: int = 20000) -> None:
         write_atomic(CURVES / f"{run.parent.name}.json", json.dumps(curves) + "\n")
 
 
+SETTINGS = {"paper": {"orientations": 6, "support": "com"}, "zhao": {"orientations": 1, "support": "zhao"},
+            "zhao2": {"orientations": 2, "support": "zhao"}}
+REFERENCE_LINES = {"paper": ("best_fit", "lookahead"), "zhao": ("best_fit",), "zhao2": ("best_fit",)}
+
+
 def baselines() -> dict:
-    """Best fit on the validation sequences of the training runs (the generator at the
-    validation seed, 200 sequences): the reference line of the validation curves."""
+    """The heuristics on the validation sequences of the training runs (the generator at the
+    validation seed, 200 sequences), ``<setting>/<dataset>/<heuristic>``: the reference lines of
+    the validation curves (cached in ``results/curves/baselines.json``; missing ones computed)."""
     path = CURVES / "baselines.json"
-    if path.exists():
-        return json.loads(path.read_text())
+    result = json.loads(path.read_text()) if path.exists() else {}
+    wanted = [(s, d, h) for s, names in REFERENCE_LINES.items() for d in DATASETS for h in names]
+    if all(f"{s}/{d}/{h}" in result for s, d, h in wanted):
+        return result
     from binpack.envs import PackingEnv
     from binpack.heuristics import make_heuristic
     from binpack.io import write_atomic
     from binpack.rollout import run_episodes
 
-    result = {}
-    for dataset in DATASETS:
-        env = PackingEnv(batch_size=200, items=dataset, orientations=6, support="com", seed=7777,
-                         action_mode="candidates", num_candidates=64)
-        for name in ("best_fit", "lookahead"):
-            records, _ = run_episodes(make_heuristic(name, env), env, 200, progress=False)
-            result[f"{dataset}/{name}"] = sum(r.utilization for r in records) / len(records)
+    for setting, dataset, name in wanted:
+        if f"{setting}/{dataset}/{name}" in result:
+            continue
+        env = PackingEnv(batch_size=200, items=dataset, seed=7777, action_mode="candidates", num_candidates=64,
+                         **SETTINGS[setting])
+        records, _ = run_episodes(make_heuristic(name, env), env, 200, progress=False)
+        result[f"{setting}/{dataset}/{name}"] = sum(r.utilization for r in records) / len(records)
     write_atomic(path, json.dumps(result, indent=2) + "\n")
     return result
 
@@ -94,23 +103,30 @@ def curve(name: str, scalar: str):
     return data["frames"], data["values"]
 
 
-def training_curves() -> None:
+PAPER_RUNS = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
+              ("diffusion + search teacher", "paper-{d}-teacher", "tab:purple", "-"),
+              ("diffusion, centred chain", "paper-{d}-centre", "tab:cyan", "-"),
+              ("centred chain + teacher (confidence 0.5)", "paper-{d}-centre-teacher", "tab:pink", "-"),
+              ("diffusion, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
+              ("diffusion, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
+              ("categorical", "categorical-paper-{d}", "tab:orange", "-"),
+              ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-"),
+              ("diffusion, PPO", "ppo-diffusion-paper-{d}", "tab:olive", "-")]
+ZHAO_RUNS = [("diffusion, 1 orientation (shipped)", "zhao-{d}", "tab:blue", "-"),
+             ("diffusion, 2 orientations", "zhao2-{d}", "tab:brown", "-"),
+             ("1 or., categorical PPO", "zhao-{d}-ppo", "tab:green", "-"),
+             ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
+
+
+def training_curves(file: str, runs: list[tuple[str, str, str, str]], setting: str) -> None:
     """Validation utilisation (deterministic policy, 200 held-out generated sequences) and the
-    actor loss against frames: the agents at scale (the shipped ones, with the search teacher,
-    the centred chain, the categorical actor, PPO, the RS seeds) against the previous 40,000-frame agents (their best
-    validation, a marker at their last frame) and the best-fit / lookahead lines."""
+    actor loss against frames of ``runs`` (label, run name pattern, colour, line style) against
+    the previous 40,000-frame agents of the first run pattern (their best validation, a marker at
+    their last frame) and the heuristics' lines of ``setting``."""
     import matplotlib.pyplot as plt
 
     reference = baselines()
     figure, axes = plt.subplots(2, len(DATASETS), figsize=(4.6 * len(DATASETS), 7.0))
-    runs = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
-            ("diffusion + search teacher", "paper-{d}-teacher", "tab:purple", "-"),
-            ("diffusion, centred chain", "paper-{d}-centre", "tab:cyan", "-"),
-            ("centred chain + teacher (confidence 0.5)", "paper-{d}-centre-teacher", "tab:pink", "-"),
-            ("diffusion, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
-            ("diffusion, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
-            ("categorical", "categorical-paper-{d}", "tab:orange", "-"),
-            ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-")]
     for column, dataset in enumerate(DATASETS):
         top, bottom = axes[0, column], axes[1, column]
         for label, pattern, color, style in runs:
@@ -120,21 +136,24 @@ def training_curves() -> None:
             frames, values = curve(pattern.format(d=dataset), "loss_actor")
             if frames:
                 bottom.plot(frames, smooth(values, 5), style, color=color, label=label)
-        previous = RESULTS_V1 / f"paper-{dataset}.json"
+        previous = RESULTS_V1 / f"{runs[0][1].format(d=dataset)}.json"
         if previous.exists():
             progress = json.loads(previous.read_text())["progress"]
             top.plot([progress["frames"]], [100 * progress["best_validation"]], "k*", markersize=10,
                      label="previous agent (40k frames, best validation)")
-        for name, color in (("best_fit", "gray"), ("lookahead", "tab:red")):
-            top.axhline(100 * reference[f"{dataset}/{name}"], color=color, linestyle="--", linewidth=1,
-                        label=f"{name} (validation)")
+        lines = [(setting, name, color) for name, color in zip(REFERENCE_LINES[setting], ("gray", "tab:red"))]
+        if setting == "zhao":
+            lines.append(("zhao2", "best_fit", "tab:brown"))
+        for line_setting, name, color in lines:
+            top.axhline(100 * reference[f"{line_setting}/{dataset}/{name}"], color=color, linestyle="--",
+                        linewidth=1, label=f"{name} ({line_setting}, validation)")
         top.set(title=f"{dataset.upper()}: validation utilisation %", xlabel="env frames")
         bottom.set(title=f"{dataset.upper()}: actor loss", xlabel="env frames")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
     axes[0, 0].legend(fontsize=7)
     figure.tight_layout()
-    figure.savefig(OUT / "training_curves.png", dpi=120)
+    figure.savefig(OUT / file, dpi=120)
 
 
 def packings() -> None:
@@ -166,7 +185,8 @@ def main() -> None:
     matplotlib.use("Agg")
     OUT.mkdir(parents=True, exist_ok=True)
     collect_curves()
-    training_curves()
+    training_curves("training_curves.png", PAPER_RUNS, "paper")
+    training_curves("zhao_curves.png", ZHAO_RUNS, "zhao")
     packings()
     print(f"wrote {OUT}")
 
