@@ -151,7 +151,8 @@ def training_curves(file: str, runs: list[tuple[str, str, str, str]], setting: s
         bottom.set(title=f"{dataset.upper()}: actor loss", xlabel="env frames")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=7)
+    for ax in axes[0]:  # each panel names its own runs (the pilots ran on one dataset)
+        ax.legend(fontsize=6)
     figure.tight_layout()
     figure.savefig(OUT / file, dpi=120)
 
