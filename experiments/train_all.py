@@ -54,9 +54,7 @@ def runs() -> dict[str, list[str]]:
                                         "loss.teacher.start_frames=300000"]
     # PPO with the paper's actor: the diffusion chain (DDIM 5), its noise stored with each
     # transition so the log-probability of a stored action is exact
-    table["ppo-diffusion-paper-rs"] = ["+experiment=scale_ppo", "agent=diffusion", "agent.diffusion.sampler=ddim",
-                                       "agent.diffusion.sample_steps=5", "agent.diffusion.train_steps=5", "env=rs",
-                                       *SETTINGS["paper"]]
+    table["ppo-diffusion-paper-rs"] = ["+experiment=scale_ppo_diffusion", "agent=diffusion", "env=rs", *SETTINGS["paper"]]
     # the Zhao CUT gap, each against zhao-cut1's first 1,000,000 frames: on-policy (PPO, the
     # categorical actor: Zhao et al. trained on-policy); the critic alone for the first 300,000
     # frames (the actor stays the soft best fit of its prior meanwhile)

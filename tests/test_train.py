@@ -181,3 +181,27 @@ def test_before_actor_start_frames_only_the_critic_learns(tmp_path):
         assert torch.equal(value, after["actor"][name]), name
     assert torch.equal(before["loss"]["log_alpha"], after["loss"]["log_alpha"])
     assert any(not torch.equal(value, after["critic"][name]) for name, value in before["critic"].items())
+
+
+@pytest.mark.parametrize("preset", sorted(p.stem for p in (ROOT / "conf" / "experiment").glob("*.yaml")))
+def test_every_experiment_preset_builds_its_agent_and_loss(preset):
+    """Each ``+experiment=`` preset composes and its agent, critic and loss build on its env
+    (the diffusion ones with the diffusion actor, as their headers say to run them)."""
+    from hydra import compose, initialize_config_dir
+
+    from torchrl.objectives import ClipPPOLoss
+
+    from binpack.factory import make_agent, make_env, make_loss
+    from binpack.objectives import PackingSACLoss
+
+    agent = "diffusion" if "diffusion" in preset else "categorical"
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose(config_name="train", overrides=[f"+experiment={preset}", f"agent={agent}", "env=rs"])
+    assert cfg.loss.name == ("ppo" if "ppo" in preset else "sac")
+    if "diffusion" in preset:
+        assert (cfg.agent.diffusion.sampler, cfg.agent.diffusion.sample_steps) == ("ddim", 5)
+    env = make_env(cfg, batch_size=2)
+    actor, critic = make_agent(cfg, env)
+    loss, _ = make_loss(cfg, actor, critic)
+    assert actor(env.reset())["action"].shape == (2,)
+    assert isinstance(loss, ClipPPOLoss if "ppo" in preset else PackingSACLoss)
