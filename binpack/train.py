@@ -121,7 +121,7 @@ class SACLearner:
             return {}
         self.credit += batch.numel() * cfg.optim.replay_ratio / cfg.optim.batch_size
         metrics: dict[str, float] = {}
-        critic_only = progress["frames"] < cfg.optim.get("actor_start_frames", 0)
+        critic_only = progress["frames"] < cfg.optim.actor_start_frames
         while self.credit >= 1:
             self.credit -= 1
             terms = self.loss(self.buffer.sample().to(cfg.device))

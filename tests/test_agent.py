@@ -343,7 +343,7 @@ def test_collected_candidate_features_are_the_networks_own_and_survive_the_repla
     torch.manual_seed(0)
     recomputed = loss(stored.exclude("candidate_features", ("next", "candidate_features")))
     for key in ("loss_qvalue", "loss_actor", "entropy"):
-        assert float(cached[key]) == pytest.approx(float(recomputed[key]), rel=1e-3, abs=1e-4), key
+        assert float(cached[key].detach()) == pytest.approx(float(recomputed[key].detach()), rel=1e-3, abs=1e-4), key
 
 
 def test_prior_makes_a_fresh_actor_act_like_best_fit():
