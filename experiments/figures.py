@@ -60,9 +60,16 @@ def collect_curves(every: int = 20000) -> None:
         write_atomic(CURVES / f"{run.parent.name}.json", json.dumps(curves) + "\n")
 
 
-SETTINGS = {"paper": {"orientations": 6, "support": "com"}, "zhao": {"orientations": 1, "support": "zhao"},
-            "zhao2": {"orientations": 2, "support": "zhao"}}
-REFERENCE_LINES = {"paper": ("best_fit", "lookahead"), "zhao": ("best_fit",), "zhao2": ("best_fit",)}
+PAPER_LINES = [("paper", "best_fit", "gray"), ("paper", "lookahead", "tab:red")]
+ZHAO_LINES = [("zhao", "best_fit", "gray"), ("zhao2", "best_fit", "tab:brown")]
+
+
+def settings() -> dict[str, dict]:
+    """The env settings (orientations, support) of ``paper``, ``zhao`` and ``zhao2``: the
+    comparison app's ``settings`` (``conf/compare.yaml``)."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "compare.yaml").settings)
 
 
 def baselines() -> dict:
@@ -71,9 +78,10 @@ def baselines() -> dict:
     the validation curves (cached in ``results/curves/baselines.json``; missing ones computed)."""
     path = CURVES / "baselines.json"
     result = json.loads(path.read_text()) if path.exists() else {}
-    wanted = [(s, d, h) for s, names in REFERENCE_LINES.items() for d in DATASETS for h in names]
+    wanted = [(s, d, h) for s, h, _ in PAPER_LINES + ZHAO_LINES for d in DATASETS]
     if all(f"{s}/{d}/{h}" in result for s, d, h in wanted):
         return result
+    env_settings = settings()
     from binpack.envs import PackingEnv
     from binpack.heuristics import make_heuristic
     from binpack.io import write_atomic
@@ -83,7 +91,7 @@ def baselines() -> dict:
         if f"{setting}/{dataset}/{name}" in result:
             continue
         env = PackingEnv(batch_size=200, items=dataset, seed=7777, action_mode="candidates", num_candidates=64,
-                         **SETTINGS[setting])
+                         **env_settings[setting])
         records, _ = run_episodes(make_heuristic(name, env), env, 200, progress=False)
         result[f"{setting}/{dataset}/{name}"] = sum(r.utilization for r in records) / len(records)
     write_atomic(path, json.dumps(result, indent=2) + "\n")
@@ -118,11 +126,11 @@ ZHAO_RUNS = [("diffusion, 1 orientation (shipped)", "zhao-{d}", "tab:blue", "-")
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 
-def training_curves(file: str, runs: list[tuple[str, str, str, str]], setting: str) -> None:
+def training_curves(file: str, runs: list[tuple[str, str, str, str]], lines: list[tuple[str, str, str]]) -> None:
     """Validation utilisation (deterministic policy, 200 held-out generated sequences) and the
     actor loss against frames of ``runs`` (label, run name pattern, colour, line style) against
     the previous 40,000-frame agents of the first run pattern (their best validation, a marker at
-    their last frame) and the heuristics' lines of ``setting``."""
+    their last frame) and the heuristics' ``lines`` (setting, heuristic, colour)."""
     import matplotlib.pyplot as plt
 
     reference = baselines()
@@ -141,9 +149,6 @@ def training_curves(file: str, runs: list[tuple[str, str, str, str]], setting: s
             progress = json.loads(previous.read_text())["progress"]
             top.plot([progress["frames"]], [100 * progress["best_validation"]], "k*", markersize=10,
                      label="previous agent (40k frames, best validation)")
-        lines = [(setting, name, color) for name, color in zip(REFERENCE_LINES[setting], ("gray", "tab:red"))]
-        if setting == "zhao":
-            lines.append(("zhao2", "best_fit", "tab:brown"))
         for line_setting, name, color in lines:
             top.axhline(100 * reference[f"{line_setting}/{dataset}/{name}"], color=color, linestyle="--",
                         linewidth=1, label=f"{name} ({line_setting}, validation)")
@@ -186,8 +191,8 @@ def main() -> None:
     matplotlib.use("Agg")
     OUT.mkdir(parents=True, exist_ok=True)
     collect_curves()
-    training_curves("training_curves.png", PAPER_RUNS, "paper")
-    training_curves("zhao_curves.png", ZHAO_RUNS, "zhao")
+    training_curves("training_curves.png", PAPER_RUNS, PAPER_LINES)
+    training_curves("zhao_curves.png", ZHAO_RUNS, ZHAO_LINES)
     packings()
     print(f"wrote {OUT}")
 

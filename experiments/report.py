@@ -165,8 +165,9 @@ def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...], seeds
         tested = f"{100 * test['utilization_mean']:.1f}% ({frames / 1e6:.1f}M)" if test else "–"
         lines.append(f"| `{run}` | {varies} | " + " | ".join("–" if v is None else f"{100 * v:.1f}%" for v in values)
                      + f" | {tested} |")
-        if run in seeds and validation_at(run, seed_frames) is not None:
-            at_seed_frames.append(100 * validation_at(run, seed_frames))
+        at_seed = validation_at(run, seed_frames) if run in seeds else None
+        if at_seed is not None:
+            at_seed_frames.append(100 * at_seed)
     if len(at_seed_frames) > 1:
         mean = sum(at_seed_frames) / len(at_seed_frames)
         spread = (sum((v - mean) ** 2 for v in at_seed_frames) / (len(at_seed_frames) - 1)) ** 0.5

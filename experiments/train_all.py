@@ -16,17 +16,18 @@ import sys
 import time
 from pathlib import Path
 
+from omegaconf import OmegaConf
+
 ROOT = Path(__file__).resolve().parents[1]
-SETTINGS = {
-    "paper": ["env.orientations=6", "env.support=com"],
-    "zhao": ["env.orientations=1", "env.support=zhao"],
-    "zhao2": ["env.orientations=2", "env.support=zhao"],
-}
+# the env settings of the comparison app (conf/compare.yaml) as training overrides
+SETTINGS = {name: [f"env.{key}={value}" for key, value in setting.items()]
+            for name, setting in OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "compare.yaml").settings).items()}
 FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
 BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_000,
           "zhao-rs": 2_000_000, "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,
           "categorical-paper-rs": 2_400_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
-          "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000, "ppo-diffusion-paper-rs": 400_000,
+          "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
+          "ppo-diffusion-paper-rs": 400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000}
 
 
