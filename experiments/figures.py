@@ -123,6 +123,7 @@ PAPER_RUNS = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
 ZHAO_RUNS = [("diffusion, 1 orientation (shipped)", "zhao-{d}", "tab:blue", "-"),
              ("diffusion, 2 orientations", "zhao2-{d}", "tab:brown", "-"),
              ("1 or., categorical PPO", "zhao-{d}-ppo", "tab:green", "-"),
+             ("1 or., diffusion PPO", "zhao-{d}-ppo-diffusion", "tab:olive", "-"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 

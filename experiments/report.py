@@ -97,11 +97,13 @@ def zhao_table() -> str:
     for orientations, setting in ((1, "zhao"), (2, "zhao2")):
         suffix = f" ({orientations} or.)"
         rows += heuristic_rows(setting, suffix)
-        runs = {d: f"{setting}-{d}" for d in DATASETS}
-        for label, variant, folder in (("**diffusion actor**, SAC at scale", "trained chain", "agents"),
-                                       ("**diffusion actor**, SAC at scale, decision-time critic search",
-                                        "critic search", "agents"),
-                                       ("previous diffusion agents (DDIM 5)", "trained chain", "agents_v1")):
+        shipped = {d: f"{setting}-{d}" for d in DATASETS}
+        ppo = {d: f"{setting}-{d}-ppo-diffusion" for d in DATASETS}
+        for label, runs, variant, folder in (
+                ("**diffusion actor**, SAC at scale", shipped, "trained chain", "agents"),
+                ("**diffusion actor**, SAC at scale, decision-time critic search", shipped, "critic search", "agents"),
+                ("**diffusion actor**, PPO at scale, DDIM 5 steps", ppo, "trained chain", "agents"),
+                ("previous diffusion agents (DDIM 5)", shipped, "trained chain", "agents_v1")):
             row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
                 rows.append(row)
@@ -123,14 +125,17 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "paper-rs-centre": "chain centred before its clip",
     "paper-rs-centre-teacher": "centred chain + search teacher (confidence 0.5) from 300k frames",
 }
-ZHAO_PILOTS = {  # run -> what it varies against zhao-cut1 (Zhao setting, 1 orientation)
-    "zhao-cut1": "shipped configuration",
-    "zhao-cut1-ppo": "PPO with the categorical actor (on-policy, as Zhao et al.)",
-    "zhao-cut1-critic-first": "the critic alone for the first 300k frames",
+ZHAO_PILOTS = {  # run -> what it varies against zhao-cut1 / zhao-cut2 (Zhao setting, 1 orientation)
+    "zhao-cut1": "CUT-1, shipped configuration (SAC)",
+    "zhao-cut1-ppo": "CUT-1, PPO with the categorical actor (on-policy, as Zhao et al.)",
+    "zhao-cut1-ppo-diffusion": "CUT-1, PPO with the diffusion actor (DDIM 5)",
+    "zhao-cut1-critic-first": "CUT-1, the critic alone for the first 300k frames",
+    "zhao-cut2": "CUT-2, shipped configuration (SAC)",
+    "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5)",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
-ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 800_000, 1_000_000)
+ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000)
 
 
 def validation_at(run: str, frames: int) -> float | None:
