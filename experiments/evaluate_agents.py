@@ -2,8 +2,8 @@
 
 For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/best.pt``):
 export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/<name>.pt``
-for the six shipped ones (``paper-*``, ``zhao-*``), then evaluate it through the harness with
-the chain it was trained with, with decision-time critic search
+for the six shipped ones (``paper-*``, ``zhao-*``; ``SHIPPED`` names the run of each), then
+evaluate it through the harness with the chain it was trained with, with decision-time critic search
 (:class:`binpack.modules.search.CriticLookahead`) and, for diffusion agents, also DDPM over all
 T = 100 steps (the paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``;
 a later call with other ``--variants`` adds to a run's file rather than replacing it.
@@ -18,7 +18,10 @@ import json
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SHIPPED = [f"{s}-{d}" for s in ("paper", "zhao") for d in ("rs", "cut1", "cut2")]
+# run -> the shipped checkpoint it is exported to (checkpoints/<name>.pt): per env config the run
+# with the best validation (in Zhao's CUT sets, PPO with the same diffusion actor)
+SHIPPED = {"paper-rs": "paper-rs", "paper-cut1": "paper-cut1", "paper-cut2": "paper-cut2", "zhao-rs": "zhao-rs",
+           "zhao-cut1-ppo-diffusion": "zhao-cut1", "zhao-cut2-ppo-diffusion": "zhao-cut2"}
 VARIANTS = {
     "trained chain": {},
     "DDPM T=100": {"sampler": "ddpm"},
@@ -48,7 +51,7 @@ def main() -> None:
             continue
         policy = run
         if name in SHIPPED:
-            policy = ROOT / "checkpoints" / f"{name}.pt"
+            policy = ROOT / "checkpoints" / f"{SHIPPED[name]}.pt"
             export(run, policy)
         trained = load_checkpoint(policy)
         dataset = trained["config"]["env"]["dataset"]

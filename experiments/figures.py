@@ -120,10 +120,11 @@ PAPER_RUNS = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
               ("categorical", "categorical-paper-{d}", "tab:orange", "-"),
               ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-"),
               ("diffusion, PPO", "ppo-diffusion-paper-{d}", "tab:olive", "-")]
-ZHAO_RUNS = [("diffusion, 1 orientation (shipped)", "zhao-{d}", "tab:blue", "-"),
-             ("diffusion, 2 orientations", "zhao2-{d}", "tab:brown", "-"),
+ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:blue", "-"),
+             ("diffusion, 2 orientations, SAC", "zhao2-{d}", "tab:brown", "-"),
              ("1 or., categorical PPO", "zhao-{d}-ppo", "tab:green", "-"),
-             ("1 or., diffusion PPO", "zhao-{d}-ppo-diffusion", "tab:olive", "-"),
+             ("1 or., diffusion PPO (shipped on CUT)", "zhao-{d}-ppo-diffusion", "tab:olive", "-"),
+             ("2 or., diffusion PPO", "zhao2-{d}-ppo-diffusion", "tab:olive", "--"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 

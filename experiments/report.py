@@ -125,13 +125,17 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "paper-rs-centre": "chain centred before its clip",
     "paper-rs-centre-teacher": "centred chain + search teacher (confidence 0.5) from 300k frames",
 }
-ZHAO_PILOTS = {  # run -> what it varies against zhao-cut1 / zhao-cut2 (Zhao setting, 1 orientation)
-    "zhao-cut1": "CUT-1, shipped configuration (SAC)",
+ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setting, CUT-1 / CUT-2)
+    "zhao-cut1": "CUT-1, SAC (the shipped paper-setting configuration)",
     "zhao-cut1-ppo": "CUT-1, PPO with the categorical actor (on-policy, as Zhao et al.)",
-    "zhao-cut1-ppo-diffusion": "CUT-1, PPO with the diffusion actor (DDIM 5)",
+    "zhao-cut1-ppo-diffusion": "CUT-1, PPO with the diffusion actor (DDIM 5; shipped)",
     "zhao-cut1-critic-first": "CUT-1, the critic alone for the first 300k frames",
-    "zhao-cut2": "CUT-2, shipped configuration (SAC)",
-    "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5)",
+    "zhao-cut2": "CUT-2, SAC",
+    "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5; shipped)",
+    "zhao2-cut1": "2 orientations, CUT-1, SAC",
+    "zhao2-cut1-ppo-diffusion": "2 orientations, CUT-1, PPO with the diffusion actor",
+    "zhao2-cut2": "2 orientations, CUT-2, SAC",
+    "zhao2-cut2-ppo-diffusion": "2 orientations, CUT-2, PPO with the diffusion actor",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)

@@ -205,3 +205,29 @@ def test_every_experiment_preset_builds_its_agent_and_loss(preset):
     loss, _ = make_loss(cfg, actor, critic)
     assert actor(env.reset())["action"].shape == (2,)
     assert isinstance(loss, ClipPPOLoss if "ppo" in preset else PackingSACLoss)
+
+
+def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoint_names_one():
+    """experiments/train_all.py's overrides compose (a renamed config key fails here, not two
+    hours into a run), and evaluate_agents.SHIPPED maps six of its runs onto the six shipped
+    checkpoints, each trained in the env of the checkpoint's name."""
+    import sys
+
+    from hydra import compose, initialize_config_dir
+
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        import evaluate_agents
+        import train_all
+    finally:
+        sys.path.remove(str(ROOT / "experiments"))
+    runs = train_all.runs()
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        configs = {name: compose(config_name="train", overrides=overrides) for name, overrides in runs.items()}
+    assert sorted(evaluate_agents.SHIPPED.values()) == sorted(
+        f"{s}-{d}" for s in ("paper", "zhao") for d in ("rs", "cut1", "cut2"))
+    for run, checkpoint in evaluate_agents.SHIPPED.items():
+        setting, dataset = checkpoint.split("-")
+        env = configs[run].env
+        expected = {"paper": (6, "com"), "zhao": (1, "zhao")}[setting]
+        assert (env.dataset, env.orientations, env.support) == (dataset, *expected), run
