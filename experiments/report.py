@@ -125,13 +125,15 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "paper-rs-centre": "chain centred before its clip",
     "paper-rs-centre-teacher": "centred chain + search teacher (confidence 0.5) from 300k frames",
 }
-ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setting, CUT-1 / CUT-2)
+ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setting)
     "zhao-cut1": "CUT-1, SAC (the shipped paper-setting configuration)",
     "zhao-cut1-ppo": "CUT-1, PPO with the categorical actor (on-policy, as Zhao et al.)",
     "zhao-cut1-ppo-diffusion": "CUT-1, PPO with the diffusion actor (DDIM 5; shipped)",
     "zhao-cut1-critic-first": "CUT-1, the critic alone for the first 300k frames",
     "zhao-cut2": "CUT-2, SAC",
     "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5; shipped)",
+    "zhao2-rs": "2 orientations, RS, SAC",
+    "zhao2-rs-ppo-diffusion": "2 orientations, RS, PPO with the diffusion actor",
     "zhao2-cut1": "2 orientations, CUT-1, SAC",
     "zhao2-cut1-ppo-diffusion": "2 orientations, CUT-1, PPO with the diffusion actor",
     "zhao2-cut2": "2 orientations, CUT-2, SAC",

@@ -29,7 +29,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
           "ppo-diffusion-paper-rs": 400_000, "zhao-cut1-ppo-diffusion": 2_000_000,
           "zhao-cut2-ppo-diffusion": 2_000_000, "zhao2-cut1-ppo-diffusion": 600_000,
-          "zhao2-cut2-ppo-diffusion": 600_000,
+          "zhao2-cut2-ppo-diffusion": 1_000_000, "zhao2-rs-ppo-diffusion": 400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000}
 
 
@@ -66,8 +66,8 @@ def runs() -> dict[str, list[str]]:
     table["zhao-cut1-critic-first"] = [*diffusion, *zhao_cut1, "optim.actor_start_frames=300000"]
     # the same gap with the paper's actor under PPO (the diffusion chain, as ppo-diffusion-paper-rs),
     # with 1 and 2 orientations
-    for setting in ("zhao", "zhao2"):
-        for dataset in ("cut1", "cut2"):
+    for setting, datasets in (("zhao", ("cut1", "cut2")), ("zhao2", ("rs", "cut1", "cut2"))):
+        for dataset in datasets:
             table[f"{setting}-{dataset}-ppo-diffusion"] = ["+experiment=scale_ppo_diffusion", "agent=diffusion",
                                                            f"env={dataset}", *SETTINGS[setting]]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
