@@ -97,13 +97,13 @@ def zhao_table() -> str:
     for orientations, setting in ((1, "zhao"), (2, "zhao2")):
         suffix = f" ({orientations} or.)"
         rows += heuristic_rows(setting, suffix)
-        shipped = {d: f"{setting}-{d}" for d in DATASETS}
+        sac = {d: f"{setting}-{d}" for d in DATASETS}
         ppo = {d: f"{setting}-{d}-ppo-diffusion" for d in DATASETS}
         for label, runs, variant, folder in (
-                ("**diffusion actor**, SAC at scale", shipped, "trained chain", "agents"),
-                ("**diffusion actor**, SAC at scale, decision-time critic search", shipped, "critic search", "agents"),
+                ("**diffusion actor**, SAC at scale", sac, "trained chain", "agents"),
+                ("**diffusion actor**, SAC at scale, decision-time critic search", sac, "critic search", "agents"),
                 ("**diffusion actor**, PPO at scale, DDIM 5 steps", ppo, "trained chain", "agents"),
-                ("previous diffusion agents (DDIM 5)", shipped, "trained chain", "agents_v1")):
+                ("previous diffusion agents (DDIM 5)", sac, "trained chain", "agents_v1")):
             row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
                 rows.append(row)
