@@ -64,14 +64,6 @@ PAPER_LINES = [("paper", "best_fit", "gray"), ("paper", "lookahead", "tab:red")]
 ZHAO_LINES = [("zhao", "best_fit", "gray"), ("zhao2", "best_fit", "tab:brown")]
 
 
-def settings() -> dict[str, dict]:
-    """The env settings (orientations, support) of ``paper``, ``zhao`` and ``zhao2``: the
-    comparison app's ``settings`` (``conf/compare.yaml``)."""
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "compare.yaml").settings)
-
-
 def baselines() -> dict:
     """The heuristics on the validation sequences of the training runs (the generator at the
     validation seed, 200 sequences), ``<setting>/<dataset>/<heuristic>``: the reference lines of
@@ -81,7 +73,8 @@ def baselines() -> dict:
     wanted = [(s, d, h) for s, h, _ in PAPER_LINES + ZHAO_LINES for d in DATASETS]
     if all(f"{s}/{d}/{h}" in result for s, d, h in wanted):
         return result
-    env_settings = settings()
+    from train_all import ENV_SETTINGS
+
     from binpack.envs import PackingEnv
     from binpack.heuristics import make_heuristic
     from binpack.io import write_atomic
@@ -91,7 +84,7 @@ def baselines() -> dict:
         if f"{setting}/{dataset}/{name}" in result:
             continue
         env = PackingEnv(batch_size=200, items=dataset, seed=7777, action_mode="candidates", num_candidates=64,
-                         **env_settings[setting])
+                         **ENV_SETTINGS[setting])
         records, _ = run_episodes(make_heuristic(name, env), env, 200, progress=False)
         result[f"{setting}/{dataset}/{name}"] = sum(r.utilization for r in records) / len(records)
     write_atomic(path, json.dumps(result, indent=2) + "\n")

@@ -19,9 +19,10 @@ from pathlib import Path
 from omegaconf import OmegaConf
 
 ROOT = Path(__file__).resolve().parents[1]
-# the env settings of the comparison app (conf/compare.yaml) as training overrides
-SETTINGS = {name: [f"env.{key}={value}" for key, value in setting.items()]
-            for name, setting in OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "compare.yaml").settings).items()}
+# the env settings (orientations, support) of paper, zhao and zhao2: the comparison app's own
+# (conf/compare.yaml), and the same as training overrides
+ENV_SETTINGS = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "compare.yaml").settings)
+SETTINGS = {name: [f"env.{key}={value}" for key, value in setting.items()] for name, setting in ENV_SETTINGS.items()}
 FRAMES = 1_000_000  # about 35 minutes per run with two runs sharing the 2 cores (500 frames/s each)
 BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_000,
           "zhao-rs": 2_000_000, "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,

@@ -229,5 +229,6 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
     for run, checkpoint in evaluate_agents.SHIPPED.items():
         setting, dataset = checkpoint.split("-")
         env = configs[run].env
-        expected = {"paper": (6, "com"), "zhao": (1, "zhao")}[setting]
-        assert (env.dataset, env.orientations, env.support) == (dataset, *expected), run
+        expected = train_all.ENV_SETTINGS[setting]
+        assert (env.dataset, env.orientations, env.support) == (dataset, expected["orientations"],
+                                                                 expected["support"]), run
