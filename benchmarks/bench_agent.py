@@ -5,9 +5,10 @@
   10 and 5 steps, plus the categorical actor; p50/p99 over ``--decisions`` decisions, measured
   through :func:`binpack.evaluate.decision_latency` (the harness' own code).
 * Training: env frames/s, sampled transitions/s and gradient updates/s of ``binpack.train`` on
-  both cores (one process, ``threads=2``) for ``--frames`` frames after a warm-up, for the
-  tuned configuration (``+experiment=scale_diffusion``, replay ratio 1) and the Table II
-  defaults; validation is off during the measurement.
+  both cores (one process, ``threads=2``; the async row: learner and collection worker one
+  thread each) for ``--frames`` frames, for the tuned configuration
+  (``+experiment=scale_diffusion``, replay ratio 1) with in-process and with async collection,
+  PPO and the Table II defaults; validation is off during the measurement.
 
     python benchmarks/bench_agent.py --out benchmarks/results/agent.json
 """
@@ -62,6 +63,8 @@ def latency(decisions: int) -> list[dict]:
 # (label, overrides, share of --frames): the Table II defaults run at about 150 frames/s
 TRAINING = [
     ("scale_diffusion (tuned: candidates, 256 envs, batch 256, replay ratio 1)", ["+experiment=scale_diffusion"], 1.0),
+    ("scale_diffusion, async collection (a worker process collects while the learner trains, 1 thread each)",
+     ["+experiment=scale_diffusion", "collector.sync=false", "threads=1"], 1.0),
     ("scale_ppo categorical (PPO, 4 epochs over 8,192-frame batches)", ["+experiment=scale_ppo", "agent=categorical"],
      0.5),
     ("Table II defaults (grid, DDPM T=100, 16 envs, batch 64, replay ratio 4)", [], 0.05),
@@ -76,8 +79,9 @@ def training(frames: int) -> list[dict]:
     rows = []
     for label, overrides, share in TRAINING:
         with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-            cfg = compose("train", overrides=[*overrides, "env=rs", "logger.wandb=false", "progress_bar=false",
-                                              "threads=2", "validation.every_frames=1000000000",
+            threads = [] if any(o.startswith("threads=") for o in overrides) else ["threads=2"]
+            cfg = compose("train", overrides=[*overrides, *threads, "env=rs", "logger.wandb=false", "progress_bar=false",
+                                              "validation.every_frames=1000000000",
                                               "validation.num_sequences=10",
                                               f"collector.total_frames={int(frames * share)}"])
         with tempfile.TemporaryDirectory() as folder:

@@ -132,8 +132,6 @@ def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):
     if search is not None:
         if not isinstance(search, dict) or set(search) - set(SEARCH_OPTIONS):
             raise CheckpointError(f"search options must be a mapping of {list(SEARCH_OPTIONS)}, got {search!r}")
-        if agent.get("critic", "twin_q") != "twin_q":
-            raise CheckpointError(f"{path}: search needs a Q critic; this agent was trained with a state-value critic")
     if overrides:
         if agent.get("name") != "diffusion":
             raise CheckpointError(f"{path}: options {sorted(overrides)} apply to diffusion agents only")

@@ -178,11 +178,37 @@ def make_optimizers(cfg, loss) -> dict[str, torch.optim.Optimizer]:
     }
 
 
+def anneal_learning_rates(cfg, optimizers: dict[str, torch.optim.Optimizer], frames: int) -> float:
+    """``optim.anneal_from_frames``: every learning rate at its configured value until then,
+    decaying linearly to 0 at ``collector.total_frames``; returns the factor applied.
+
+    >>> from omegaconf import OmegaConf
+    >>> cfg = OmegaConf.create({"optim": {"anneal_from_frames": 100, "actor_lr": 1e-3},
+    ...                         "collector": {"total_frames": 300}})
+    >>> actor = torch.optim.Adam([torch.zeros(1, requires_grad=True)], lr=1e-3)
+    >>> anneal_learning_rates(cfg, {"actor": actor}, frames=200), actor.param_groups[0]["lr"]
+    (0.5, 0.0005)
+    """
+    start, end = cfg.optim.anneal_from_frames, cfg.collector.total_frames
+    if start is None:
+        return 1.0
+    if not 0 <= start < end:
+        raise ValueError(f"optim.anneal_from_frames={start} must lie in [0, collector.total_frames={end})")
+    factor = min(1.0, max(0.0, (end - frames) / (end - start)))
+    base = {name: cfg.optim.get(f"{name}_lr") for name in optimizers}
+    for name, optimizer in optimizers.items():
+        for group in optimizer.param_groups:
+            group["lr"] = base[name] * factor
+    return factor
+
+
 def make_collector(cfg, policy, env_seed: int, total_frames: int):
     """TorchRL collection of ``frames_per_batch = workers * envs * steps`` frames per batch:
     a ``Collector`` over one batched env (``collector.workers`` = 1), a ``MultiSyncCollector``
-    of worker processes, or (``collector.backend=ray``) TorchRL's ``RayCollector``."""
-    from torchrl.collectors import Collector, MultiSyncCollector
+    of worker processes, or (``collector.backend=ray``) TorchRL's ``RayCollector``; with
+    ``collector.sync=false`` a ``MultiAsyncCollector`` of worker processes that collect while
+    the learner trains, each batch one worker's ``envs * steps`` frames."""
+    from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
     from torchrl.envs import EnvCreator
 
     collector_cfg = cfg.collector
@@ -203,16 +229,21 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
         return make_ray_collector(cfg, policy, [env_factory(1000 * i) for i in range(workers)], **common)
     if collector_cfg.backend != "local":
         raise ValueError(f"unknown collector.backend {collector_cfg.backend!r}; expected 'local' or 'ray'")
+    # num_threads: the learner keeps threads=N (TorchRL would lower it by one per worker)
+    if not collector_cfg.sync:
+        return MultiAsyncCollector([env_factory(1000 * i) for i in range(workers)], policy, **common,
+                                   num_threads=cfg.threads)
     if workers == 1:
         return Collector(make_collection_env(cfg, envs, seed=env_seed), policy, **common)
     return MultiSyncCollector(
         # cat_results=0: [workers * envs, T], worker-major rows (the layout of the Ray backend)
-        [env_factory(1000 * i) for i in range(workers)], policy, **common, cat_results=0
+        [env_factory(1000 * i) for i in range(workers)], policy, **common, cat_results=0, num_threads=cfg.threads
     )
 
 
 def frames_per_batch(cfg) -> int:
-    return cfg.collector.workers * cfg.collector.envs * cfg.collector.steps
+    workers = cfg.collector.workers if cfg.collector.sync or cfg.collector.backend == "ray" else 1
+    return workers * cfg.collector.envs * cfg.collector.steps
 
 
 def make_replay_buffer(cfg, size: int | None = None):

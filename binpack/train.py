@@ -11,7 +11,8 @@ from ``checkpoint.pt`` (a run killed after its last frame resumes into its final
 ``python -m binpack.train -m agent.diffusion.steps=5,10,100``.
 
 One iteration, top to bottom: collect ``collector.workers * envs * steps`` frames with the
-current policy from batched envs; then
+current policy from batched envs; set the learning rates (constant, or decaying linearly from
+``optim.anneal_from_frames``); then
 
 * ``loss=sac``: turn them into ``loss.n_steps``-step transitions, store them compactly in the
   replay buffer, and once ``collector.init_frames`` are stored run as many SAC updates of
@@ -40,6 +41,7 @@ from binpack.evaluate import exit_on_bad_input
 from binpack.rollout import run_episodes
 from binpack.factory import (
     agent_config,
+    anneal_learning_rates,
     frames_per_batch,
     make_advantage,
     make_agent,
@@ -223,6 +225,7 @@ def train(cfg, run_dir: Path) -> dict:
         save_checkpoint(path, env_config=env_config, agent=agent, config=full_config, actor=actor, critic=critic,
                         loss=loss, optimizers=optimizers, progress=progress, rng=torch.get_rng_state())
 
+    anneal_learning_rates(cfg, optimizers, progress["frames"])  # a bad anneal_from_frames fails here, not later
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
@@ -262,12 +265,13 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
             if ended.any():
                 recent = (recent + batch["next", "utilization"].reshape(-1)[ended].tolist())[-500:]
                 progress["episodes"] += int(ended.sum())
+            lr_factor = anneal_learning_rates(cfg, optimizers, progress["frames"])
             metrics = learner.learn(batch, progress) or metrics
             collector.update_policy_weights_()
             elapsed = time.perf_counter() - started
             if step % cfg.logger.log_every == 0:
                 values = {**metrics, "train_utilization": sum(recent) / len(recent) if recent else 0.0,
-                          "episodes": progress["episodes"], "updates": progress["updates"],
+                          "episodes": progress["episodes"], "updates": progress["updates"], "lr_factor": lr_factor,
                           "frames_per_s": progress["frames"] / elapsed, "sampled_per_s": progress["sampled"] / elapsed}
                 for logger in loggers:
                     for key, value in values.items():

@@ -19,9 +19,10 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 # run -> the shipped checkpoint it is exported to (checkpoints/<name>.pt): per env config the run
-# with the best validation (in Zhao's CUT sets, PPO with the same diffusion actor)
+# with the best validation (in Zhao's CUT sets, PPO with the same diffusion actor; CUT-2 its
+# continuation with annealed learning rates)
 SHIPPED = {"paper-rs": "paper-rs", "paper-cut1": "paper-cut1", "paper-cut2": "paper-cut2", "zhao-rs": "zhao-rs",
-           "zhao-cut1-ppo-diffusion": "zhao-cut1", "zhao-cut2-ppo-diffusion": "zhao-cut2"}
+           "zhao-cut1-ppo-diffusion": "zhao-cut1", "zhao-cut2-ppo-diffusion-anneal": "zhao-cut2"}
 VARIANTS = {
     "trained chain": {},
     "DDPM T=100": {"sampler": "ddpm"},
@@ -58,8 +59,6 @@ def main() -> None:
         preset = env_preset(dataset)
         env = trained_env(env_kwargs(preset), str(policy))
         chosen = [v for v in args.variants if trained["agent"]["name"] == "diffusion" or v not in DIFFUSION_ONLY]
-        if trained["agent"].get("critic") == "value":  # search backs up a Q critic
-            chosen = [v for v in chosen if v != "critic search"]
         file = out / f"{name}.json"
         earlier = json.loads(file.read_text()) if file.exists() else {}
         earlier = earlier["variants"] if earlier.get("progress") == trained.get("progress") else {}

@@ -116,7 +116,9 @@ PAPER_RUNS = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
 ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:blue", "-"),
              ("diffusion, 2 orientations, SAC", "zhao2-{d}", "tab:brown", "-"),
              ("1 or., categorical PPO", "zhao-{d}-ppo", "tab:green", "-"),
-             ("1 or., diffusion PPO (shipped on CUT)", "zhao-{d}-ppo-diffusion", "tab:olive", "-"),
+             ("1 or., diffusion PPO (shipped on CUT-1)", "zhao-{d}-ppo-diffusion", "tab:olive", "-"),
+             ("1 or., diffusion PPO continued, lr annealed (shipped on CUT-2)", "zhao-{d}-ppo-diffusion-anneal",
+              "tab:red", ":"),
              ("2 or., diffusion PPO", "zhao2-{d}-ppo-diffusion", "tab:olive", "--"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 

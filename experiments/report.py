@@ -103,6 +103,9 @@ def zhao_table() -> str:
                 ("**diffusion actor**, SAC at scale", sac, "trained chain", "agents"),
                 ("**diffusion actor**, SAC at scale, decision-time critic search", sac, "critic search", "agents"),
                 ("**diffusion actor**, PPO at scale, DDIM 5 steps", ppo, "trained chain", "agents"),
+                ("**diffusion actor**, PPO, decision-time critic search (V backup)", ppo, "critic search", "agents"),
+                ("**diffusion actor**, PPO continued 0.6M frames, learning rates annealed to 0",
+                 {d: f"{setting}-{d}-ppo-diffusion-anneal" for d in DATASETS}, "trained chain", "agents"),
                 ("previous diffusion agents (DDIM 5)", sac, "trained chain", "agents_v1")):
             row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
@@ -131,17 +134,18 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
     "zhao-cut1-ppo-diffusion": "CUT-1, PPO with the diffusion actor (DDIM 5; shipped)",
     "zhao-cut1-critic-first": "CUT-1, the critic alone for the first 300k frames",
     "zhao-cut2": "CUT-2, SAC",
-    "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5; shipped)",
+    "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5)",
+    "zhao-cut2-ppo-diffusion-anneal": "CUT-2, the same continued from 2.0M frames, learning rates annealed to 0 at 2.6M (shipped)",
     "zhao2-rs": "2 orientations, RS, SAC",
-    "zhao2-rs-ppo-diffusion": "2 orientations, RS, PPO with the diffusion actor",
+    "zhao2-rs-ppo-diffusion": "2 orientations, RS, PPO with the diffusion actor (learning rates annealed from 1.0M)",
     "zhao2-cut1": "2 orientations, CUT-1, SAC",
-    "zhao2-cut1-ppo-diffusion": "2 orientations, CUT-1, PPO with the diffusion actor",
+    "zhao2-cut1-ppo-diffusion": "2 orientations, CUT-1, PPO with the diffusion actor (learning rates annealed from 1.58M)",
     "zhao2-cut2": "2 orientations, CUT-2, SAC",
-    "zhao2-cut2-ppo-diffusion": "2 orientations, CUT-2, PPO with the diffusion actor",
+    "zhao2-cut2-ppo-diffusion": "2 orientations, CUT-2, PPO with the diffusion actor (learning rates annealed from 1.0M)",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
-ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000)
+ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_400_000)
 
 
 def validation_at(run: str, frames: int) -> float | None:

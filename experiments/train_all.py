@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -29,9 +30,19 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "categorical-paper-rs": 2_400_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
           "ppo-diffusion-paper-rs": 400_000, "zhao-cut1-ppo-diffusion": 2_000_000,
-          "zhao-cut2-ppo-diffusion": 2_000_000, "zhao2-cut1-ppo-diffusion": 600_000,
-          "zhao2-cut2-ppo-diffusion": 1_000_000, "zhao2-rs-ppo-diffusion": 400_000,
-          "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000}
+          "zhao-cut2-ppo-diffusion": 2_000_000, "zhao2-cut1-ppo-diffusion": 2_000_000,
+          "zhao2-cut2-ppo-diffusion": 1_400_000, "zhao2-rs-ppo-diffusion": 1_400_000,
+          "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000,
+          "zhao-cut2-ppo-diffusion-anneal": 2_600_000}
+
+
+# runs that go on from another run's last checkpoint (their folder starts as a copy of the
+# parent's), with the parent's overrides and a longer budget, plus their own
+FORKS = {"zhao-cut2-ppo-diffusion-anneal": ("zhao-cut2-ppo-diffusion", ["optim.anneal_from_frames=2000000"])}
+
+
+ANNEAL_FROM = {"zhao2-rs-ppo-diffusion": 1_000_000, "zhao2-cut1-ppo-diffusion": 1_581_056,
+               "zhao2-cut2-ppo-diffusion": 1_000_000}
 
 
 def runs() -> dict[str, list[str]]:
@@ -71,7 +82,24 @@ def runs() -> dict[str, list[str]]:
         for dataset in datasets:
             table[f"{setting}-{dataset}-ppo-diffusion"] = ["+experiment=scale_ppo_diffusion", "agent=diffusion",
                                                            f"env={dataset}", *SETTINGS[setting]]
+    # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
+    # (zhao2-cut1 from the checkpoint it was resumed from)
+    for name, start in ANNEAL_FROM.items():
+        table[name].append(f"optim.anneal_from_frames={start}")
+    for name, (parent, extra) in FORKS.items():
+        table[name] = [*table[parent], *extra]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
+
+
+def fork(name: str) -> None:
+    """A fork's folder, before its first start: the parent's checkpoints and CSV logs."""
+    run_dir, parent = ROOT / "outputs" / "runs" / name, ROOT / "outputs" / "runs" / FORKS[name][0]
+    if run_dir.exists():
+        return
+    if not (parent / "checkpoint.pt").exists():
+        raise SystemExit(f"train_all: {name} goes on from {parent}/checkpoint.pt, which does not exist; train "
+                         f"{FORKS[name][0]} first")
+    shutil.copytree(parent, run_dir, ignore=shutil.ignore_patterns("wandb", "final.pt", "progress.json", ".*"))
 
 
 def command(name: str, overrides: list[str]) -> list[str]:
@@ -98,6 +126,8 @@ def main() -> None:
     while queue or running:
         while queue and len(running) < args.parallel:
             name, overrides = queue.pop(0)
+            if name in FORKS:
+                fork(name)
             (ROOT / "outputs" / "runs").mkdir(parents=True, exist_ok=True)
             log = open(ROOT / "outputs" / "runs" / f"{name}.log", "a")
             env = {"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}

@@ -4,17 +4,19 @@ import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from binpack.envs import PackingEnv
-from binpack.modules import CategoricalLogits, TwinQCritic, make_actor
+import pytest
+
+from binpack.modules import CategoricalLogits, TwinQCritic, ValueNetwork, make_actor
 from binpack.modules.search import CriticLookahead
 
 SHAPE = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=16,
              channels=(8,), embedding=16, side_range=(2, 5))
 
 
-def setup(batch=24):
+def setup(batch=24, critic_class=TwinQCritic):
     torch.manual_seed(0)
     env = PackingEnv(batch_size=batch, items="rs", action_mode="candidates", num_candidates=16, seed=2)
-    actor, critic = make_actor(CategoricalLogits(**SHAPE)), TwinQCritic(**SHAPE)
+    actor, critic = make_actor(CategoricalLogits(**SHAPE)), critic_class(**SHAPE)
     for parameter in critic.parameters():  # a critic with opinions: decisions differ from the actor's
         torch.nn.init.normal_(parameter, std=0.3)
     td = env.reset()
@@ -47,13 +49,15 @@ def test_search_is_deterministic_and_independent_of_the_batch():
     assert torch.equal(together, one_by_one)
 
 
-def test_search_backs_up_reward_and_the_critic_over_probe_items():
-    """The chosen candidate maximises reward + gamma * mean over probes of max Q at the
-    afterstate, recomputed here one candidate at a time from the env's own kernels."""
+@pytest.mark.parametrize("critic_class", [TwinQCritic, ValueNetwork])
+def test_search_backs_up_reward_and_the_critic_over_probe_items(critic_class):
+    """The chosen candidate maximises reward + gamma * mean over probes of the critic's value
+    of the afterstate with the probe item (max twin-min Q, or V), recomputed here one candidate
+    at a time from the env's own kernels."""
     from binpack.envs.candidates import rank_candidates
     from binpack.envs.geometry import oriented_sizes, place_boxes
 
-    env, actor, critic, td = setup(batch=6)
+    env, actor, critic, td = setup(batch=6, critic_class=critic_class)
     search = CriticLookahead.from_env(env, actor, critic, reward_scale=10.0, gamma=0.5, top_k=16, samples=3)
     with torch.no_grad():
         chosen = search(td.clone())["action"]
@@ -76,10 +80,23 @@ def test_search_backs_up_reward_and_the_critic_over_probe_items():
                              "action_mask": valid}
                     from tensordict import TensorDict
 
-                    q = critic.q_values(TensorDict(state, batch_size=[1])).min(1).values[0]
-                    values.append(float(q[valid[0]].max()))
+                    state = TensorDict(state, batch_size=[1])
+                    if critic_class is ValueNetwork:
+                        values.append(float(critic(state)["state_value"]))
+                    else:
+                        values.append(float(critic.q_values(state).min(1).values[0][valid[0]].max()))
                 value = 10.0 * lx * ly * lz / 1000 + 0.5 * sum(values) / len(values)
                 best_value = max(best_value, value)
                 if k == int(chosen[n]):
                     chosen_value = value
             assert abs(chosen_value - best_value) < 1e-4, n  # ties between identical candidates may go either way
+
+
+def test_a_state_value_critic_sees_all_its_candidates_whatever_next_candidates():
+    """V was trained on states of K candidates: the search builds the probe states with K even
+    when next_candidates (which bounds the Q critic's max) is smaller."""
+    env, actor, critic, td = setup(batch=8, critic_class=ValueNetwork)
+    with torch.no_grad():
+        narrow = CriticLookahead.from_env(env, actor, critic, top_k=3, next_candidates=4)(td.clone())["action"]
+        full = CriticLookahead.from_env(env, actor, critic, top_k=3)(td.clone())["action"]
+    assert torch.equal(narrow, full) and td["action_mask"].gather(1, narrow.unsqueeze(1)).all()

@@ -232,3 +232,76 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
         expected = train_all.ENV_SETTINGS[setting]
         assert (env.dataset, env.orientations, env.support) == (dataset, expected["orientations"],
                                                                  expected["support"]), run
+
+
+@pytest.mark.slow
+def test_annealed_learning_rates_reach_zero_at_the_last_frame_and_a_bad_start_is_refused(tmp_path):
+    """optim.anneal_from_frames: the logged factor decays from 1, the final optimiser state holds
+    learning rate 0 for actor and critic, and a start at or past the budget is a one-line error."""
+    import csv
+
+    run = tmp_path / "run"
+    result = train(run, "loss=ppo", "optim.batch_size=32", "collector.total_frames=256", "logger.log_every=1",
+                   "optim.anneal_from_frames=64")
+    assert result.returncode == 0, result.stderr[-3000:]
+    lrs = [group["lr"] for name in ("actor", "critic")
+           for group in load_checkpoint(run / "final.pt")["optimizers"][name]["param_groups"]]
+    assert lrs and all(lr == 0.0 for lr in lrs)
+    rows = list(csv.reader(next((run / "logs").rglob("lr_factor.csv")).open()))
+    factors = [float(row[1]) for row in rows if row[0].isdigit()]
+    # frames 64 (start) .. 256: the factor before each batch's updates is (256 - frames) / 192
+    assert factors == pytest.approx([(256 - frames) / 192 for frames in (64, 128, 192, 256)])
+    refused = train(tmp_path / "bad", "collector.total_frames=256", "optim.anneal_from_frames=256")
+    assert refused.returncode == 2 and "optim.anneal_from_frames=256" in refused.stderr
+
+
+def test_async_collection_yields_one_workers_batches_and_follows_the_learners_weights():
+    """collector.sync=false: TorchRL's MultiAsyncCollector, a worker process collecting the next
+    batch of envs x steps feasible frames while the learner trains; weights the learner changed
+    and pushed are acting within one batch."""
+    import copy
+
+    from hydra import compose, initialize_config_dir
+
+    from binpack.factory import make_agent, make_collector, make_env
+    from binpack.modules import logits_module_of
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose(config_name="train", overrides=["agent=categorical", "collector.sync=false", *TINY, "threads=2"])
+    actor, _ = make_agent(cfg, make_env(cfg, batch_size=1))
+    logits = logits_module_of(actor)
+
+    def made_by(module, batch):
+        observation = batch.select(*module.in_keys).reshape(-1)
+        with torch.no_grad():
+            expected = module(observation.clone())["logits"]
+        return torch.allclose(batch["logits"].reshape(expected.shape), expected, rtol=1e-4, atol=1e-4)
+
+    threads = torch.get_num_threads()
+    collector = make_collector(cfg, actor, env_seed=0, total_frames=-1)
+    try:
+        batches = iter(collector)
+        first = next(batches)
+        assert first.batch_size == (4, 16) and made_by(logits, first)
+        assert first["action_mask"].gather(-1, first["action"].unsqueeze(-1)).all()
+        before = copy.deepcopy(logits)
+        with torch.no_grad():
+            for parameter in logits.parameters():
+                parameter.add_(0.1 * torch.randn_like(parameter))
+        next(batches)  # collected while the weights changed
+        collector.update_policy_weights_()
+        next(batches)
+        fresh = next(batches)
+        assert made_by(logits, fresh) and not made_by(before, fresh)
+        assert torch.get_num_threads() == cfg.threads  # the learner's threads, not lowered per worker
+    finally:
+        collector.shutdown()
+        torch.set_num_threads(threads)
+
+
+@pytest.mark.slow
+def test_a_tiny_run_with_async_collection_trains_and_counts_its_frames(tmp_path):
+    result = train(tmp_path / "run", "collector.sync=false", "collector.total_frames=256")
+    assert result.returncode == 0, result.stderr[-3000:]
+    progress = json.loads((tmp_path / "run" / "progress.json").read_text())
+    assert progress["frames"] == 256 and progress["updates"] > 0

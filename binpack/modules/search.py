@@ -1,12 +1,13 @@
 """Decision-time search: the actor proposes, one expectimax step over the next item decides.
 
-:class:`CriticLookahead` wraps a trained actor and its twin critic. For each state the actor's
+:class:`CriticLookahead` wraps a trained actor and its critic. For each state the actor's
 ``top_k`` candidates are expanded exactly: the afterstate height map (the env's own update),
 then for each of ``samples`` probe items (a fixed, seeded draw from the item distribution: the
 search is online, it never sees the real next item) the env's candidate set for that item (its
-first ``next_candidates`` in the env's ranking) is built with the env's kernels and valued by
-the critic, ``max_a' min(Q1, Q2)(s', a')`` (0 where the item fits nowhere: the episode would
-end). The chosen candidate maximises
+first ``next_candidates`` in the env's ranking; all K for V) is built with the env's kernels
+and valued by the critic: ``max_a' min(Q1, Q2)(s', a')`` for a twin Q critic (SAC), ``V(s')`` for a
+state-value critic (PPO's :class:`~binpack.modules.ValueNetwork`); 0 where the item fits
+nowhere (the episode would end). The chosen candidate maximises
 
     reward(a) + gamma * mean over probes of that value,
 
@@ -41,7 +42,8 @@ from binpack.modules.policy import logits_module_of
 
 class CriticLookahead(PackingModule):
     """See the module docstring. ``actor``: a binpack actor (or its logits module);
-    ``critic``: its :class:`~binpack.modules.TwinQCritic`; ``item_types`` (T, 3): the sizes
+    ``critic``: its :class:`~binpack.modules.TwinQCritic` or
+    :class:`~binpack.modules.ValueNetwork`; ``item_types`` (T, 3): the sizes
     the source emits; ``support``, ``support_params``: the env's rule; ``reward_scale`` and
     ``gamma``: those the critic was trained with."""
 
@@ -84,16 +86,22 @@ class CriticLookahead(PackingModule):
                    env.reward_scale if reward_scale is None else reward_scale, **options)
 
     def next_state_values(self, height_maps: torch.Tensor, items: torch.Tensor) -> torch.Tensor:
-        """(n,) max over the env's candidates of the twin-min Q of item ``items[i]`` in
-        ``height_maps[i]`` (0 where it fits nowhere)."""
+        """(n,) the critic's value of the state of item ``items[i]`` in ``height_maps[i]``: the
+        max over the env's candidates of the twin-min Q, or V (0 where it fits nowhere)."""
+        q_critic = hasattr(self.critic, "q_values")
         sizes = oriented_sizes(items, self.orientations)
         mask, z = self.kernel(height_maps, sizes)
-        features, valid, _ = rank_candidates(mask, z, sizes, height_maps, self.next_candidates)
+        # V reads the state as it was trained on it: all K candidates
+        features, valid, _ = rank_candidates(mask, z, sizes, height_maps,
+                                             self.next_candidates if q_critic else self.num_candidates)
         states = TensorDict({"height_map": height_maps, "items": items.unsqueeze(1), "candidates": features,
                              "action_mask": valid | ~valid.any(1, keepdim=True)}, batch_size=[len(items)])
-        q = self.critic.q_values(states).min(1).values
-        best = q.masked_fill(~valid, -torch.inf).amax(1)
-        return torch.where(valid.any(1), best, 0.0)
+        if q_critic:
+            q = self.critic.q_values(states).min(1).values
+            value = q.masked_fill(~valid, -torch.inf).amax(1)
+        else:
+            value = self.critic(states)["state_value"].squeeze(-1)
+        return torch.where(valid.any(1), value, 0.0)
 
     def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         n = td.shape[0]

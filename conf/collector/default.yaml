@@ -1,8 +1,11 @@
 # TorchRL collection: `workers` collectors (one process each when > 1: MultiSyncCollector), each
 # stepping one batched PackingEnv of `envs` bins for `steps` steps per batch, so a batch holds
-# workers * envs * steps frames. backend: local | ray (TorchRL's RayCollector; `distributed` extra).
+# workers * envs * steps frames (envs * steps with sync: false). backend: local | ray (TorchRL's RayCollector; `distributed` extra).
 backend: local
 workers: 1
+sync: true                  # false (local backend): TorchRL's MultiAsyncCollector, each worker process
+                            # collecting its next batch of envs * steps frames while the learner trains
+                            # on the last one (the acting weights one batch stale), also with workers: 1
 envs: 16
 steps: 16
 total_frames: 100000        # the paper: 1,000 epochs of at most 100 steps

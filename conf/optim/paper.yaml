@@ -7,3 +7,5 @@ replay_ratio: 4.0           # sampled transitions per collected frame (SAC): 16 
 grad_clip: 10.0
 actor_start_frames: 0       # SAC: before this many frames only the critic learns (the actor, its
                             # temperature and chain stay as initialised: with the best-fit prior, a soft best fit)
+anneal_from_frames: null    # from this many frames on every learning rate decays linearly, reaching 0
+                            # at collector.total_frames (null: constant)
