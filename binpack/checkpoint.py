@@ -115,7 +115,7 @@ def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
             raise CheckpointError(f"{path}: built for {key}={want}, but the env has {key}={current[key]}")
 
 
-SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed")
+SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed")  # next_candidates: Q critics only
 
 
 def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):

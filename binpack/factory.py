@@ -179,8 +179,9 @@ def make_optimizers(cfg, loss) -> dict[str, torch.optim.Optimizer]:
 
 
 def anneal_learning_rates(cfg, optimizers: dict[str, torch.optim.Optimizer], frames: int) -> float:
-    """``optim.anneal_from_frames``: every learning rate at its configured value until then,
-    decaying linearly to 0 at ``collector.total_frames``; returns the factor applied.
+    """Set every learning rate for the batch that follows ``frames`` collected frames: its
+    configured value, until ``optim.anneal_from_frames`` (when set), then decaying linearly to 0
+    at ``collector.total_frames``; returns the factor applied.
 
     >>> from omegaconf import OmegaConf
     >>> cfg = OmegaConf.create({"optim": {"anneal_from_frames": 100, "actor_lr": 1e-3},
@@ -190,15 +191,14 @@ def anneal_learning_rates(cfg, optimizers: dict[str, torch.optim.Optimizer], fra
     (0.5, 0.0005)
     """
     start, end = cfg.optim.anneal_from_frames, cfg.collector.total_frames
-    if start is None:
-        return 1.0
-    if not 0 <= start < end:
+    if start is not None and not 0 <= start < end:
         raise ValueError(f"optim.anneal_from_frames={start} must lie in [0, collector.total_frames={end})")
-    factor = min(1.0, max(0.0, (end - frames) / (end - start)))
-    base = {name: cfg.optim.get(f"{name}_lr") for name in optimizers}
+    factor = 1.0 if start is None else min(1.0, max(0.0, (end - frames) / (end - start)))
     for name, optimizer in optimizers.items():
-        for group in optimizer.param_groups:
-            group["lr"] = base[name] * factor
+        if f"{name}_lr" not in cfg.optim:
+            raise ValueError(f"optimizer {name!r} has no learning rate optim.{name}_lr")
+        for group in optimizer.param_groups:  # also after a resume: the configured rate, not the checkpoint's
+            group["lr"] = cfg.optim[f"{name}_lr"] * factor
     return factor
 
 
@@ -223,6 +223,8 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
         max_frames_per_traj=-1,
         auto_register_policy_transforms=False,
     )
+    if collector_cfg.backend == "ray" and not collector_cfg.sync:
+        raise ValueError("collector.sync=false is for the local backend; the ray backend collects synchronously")
     if collector_cfg.backend == "ray":
         from binpack.distributed import make_ray_collector
 
@@ -242,7 +244,7 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
 
 
 def frames_per_batch(cfg) -> int:
-    workers = cfg.collector.workers if cfg.collector.sync or cfg.collector.backend == "ray" else 1
+    workers = cfg.collector.workers if cfg.collector.sync else 1
     return workers * cfg.collector.envs * cfg.collector.steps
 
 

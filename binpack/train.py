@@ -10,9 +10,10 @@ from ``checkpoint.pt`` (a run killed after its last frame resumes into its final
 ``loss=ppo`` trains on-policy with TorchRL's ``ClipPPOLoss`` and ``GAE`` instead. Sweeps:
 ``python -m binpack.train -m agent.diffusion.steps=5,10,100``.
 
-One iteration, top to bottom: collect ``collector.workers * envs * steps`` frames with the
-current policy from batched envs; set the learning rates (constant, or decaying linearly from
-``optim.anneal_from_frames``); then
+One iteration, top to bottom: collect ``collector.workers * envs * steps`` frames (one
+worker's ``envs * steps`` with ``collector.sync=false``) with the current policy from batched
+envs; set the learning rates (constant, or decaying linearly from ``optim.anneal_from_frames``);
+then
 
 * ``loss=sac``: turn them into ``loss.n_steps``-step transitions, store them compactly in the
   replay buffer, and once ``collector.init_frames`` are stored run as many SAC updates of
@@ -228,6 +229,8 @@ def train(cfg, run_dir: Path) -> dict:
     anneal_learning_rates(cfg, optimizers, progress["frames"])  # a bad anneal_from_frames fails here, not later
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
+        progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final
+    if remaining > 0:
         collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
                           remaining)
     return finish(cfg, run_dir, actor, progress, save)
@@ -258,6 +261,7 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
                disable=not cfg.progress_bar)
     try:
         for step, batch in enumerate(collector):
+            lr_factor = anneal_learning_rates(cfg, optimizers, progress["frames"])  # frames before this batch
             frames = batch.numel()
             progress["frames"] += frames
             bar.update(frames)
@@ -265,7 +269,6 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
             if ended.any():
                 recent = (recent + batch["next", "utilization"].reshape(-1)[ended].tolist())[-500:]
                 progress["episodes"] += int(ended.sum())
-            lr_factor = anneal_learning_rates(cfg, optimizers, progress["frames"])
             metrics = learner.learn(batch, progress) or metrics
             collector.update_policy_weights_()
             elapsed = time.perf_counter() - started

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from binpack.io import write_atomic
 from binpack.published import DATASETS, TABLE_III, ZHAO_2021
+from evaluate_agents import SHIPPED
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results"
@@ -103,7 +104,9 @@ def zhao_table() -> str:
                 ("**diffusion actor**, SAC at scale", sac, "trained chain", "agents"),
                 ("**diffusion actor**, SAC at scale, decision-time critic search", sac, "critic search", "agents"),
                 ("**diffusion actor**, PPO at scale, DDIM 5 steps", ppo, "trained chain", "agents"),
-                ("**diffusion actor**, PPO, decision-time critic search (V backup)", ppo, "critic search", "agents"),
+                ("**diffusion actor**, PPO (the shipped runs), decision-time critic search (V backup)",
+                 {c.split("-")[1]: run for run, c in SHIPPED.items() if c.startswith(f"{setting}-") and "ppo" in run},
+                 "critic search", "agents"),
                 ("**diffusion actor**, PPO continued 0.6M frames, learning rates annealed to 0",
                  {d: f"{setting}-{d}-ppo-diffusion-anneal" for d in DATASETS}, "trained chain", "agents"),
                 ("previous diffusion agents (DDIM 5)", sac, "trained chain", "agents_v1")):

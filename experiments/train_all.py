@@ -92,14 +92,15 @@ def runs() -> dict[str, list[str]]:
 
 
 def fork(name: str) -> None:
-    """A fork's folder, before its first start: the parent's checkpoints and CSV logs."""
+    """A fork's folder, before its first start: the finished parent's checkpoints and CSV logs
+    (copied under a temporary name first, so an interrupted copy is redone)."""
     run_dir, parent = ROOT / "outputs" / "runs" / name, ROOT / "outputs" / "runs" / FORKS[name][0]
     if run_dir.exists():
         return
-    if not (parent / "checkpoint.pt").exists():
-        raise SystemExit(f"train_all: {name} goes on from {parent}/checkpoint.pt, which does not exist; train "
-                         f"{FORKS[name][0]} first")
-    shutil.copytree(parent, run_dir, ignore=shutil.ignore_patterns("wandb", "final.pt", "progress.json", ".*"))
+    partial = run_dir.with_name(f".{name}.partial")
+    shutil.rmtree(partial, ignore_errors=True)
+    shutil.copytree(parent, partial, ignore=shutil.ignore_patterns("wandb", "final.pt", "progress.json", ".*"))
+    partial.rename(run_dir)
 
 
 def command(name: str, overrides: list[str]) -> list[str]:
@@ -120,12 +121,21 @@ def main() -> None:
     parser.add_argument("--only", nargs="*")
     parser.add_argument("--parallel", type=int, default=2)
     args = parser.parse_args()
-    queue = [(name, overrides) for name, overrides in runs().items() if not args.only or name in args.only]
+    table = runs()
+    queue = [(name, overrides) for name, overrides in table.items() if not args.only or name in args.only]
     queue = [(n, o) for n, o in queue if not finished(n, o)]
+    for name, _ in queue:  # a fork waits for its parent: it must be finished or on its way
+        parent = FORKS.get(name, (None,))[0]
+        if parent and not finished(parent, table[parent]) and parent not in [n for n, _ in queue]:
+            raise SystemExit(f"train_all: {name} goes on from {parent}, which is not finished; add --only {parent}")
     running: list[tuple[str, subprocess.Popen]] = []
     while queue or running:
-        while queue and len(running) < args.parallel:
-            name, overrides = queue.pop(0)
+        while len(running) < args.parallel:
+            ready = [(n, o) for n, o in queue if n not in FORKS or finished(FORKS[n][0], table[FORKS[n][0]])]
+            if not ready:
+                break
+            name, overrides = ready[0]
+            queue.remove((name, overrides))
             if name in FORKS:
                 fork(name)
             (ROOT / "outputs" / "runs").mkdir(parents=True, exist_ok=True)
@@ -134,6 +144,8 @@ def main() -> None:
             running.append((name, subprocess.Popen(command(name, overrides), cwd=ROOT, stdout=log, stderr=log,
                                                    env={**os.environ, **env})))
             print(f"started {name}", flush=True)
+        if queue and not running:
+            raise SystemExit(f"train_all: {', '.join(n for n, _ in queue)} wait for parents that did not finish")
         time.sleep(10)
         for name, process in list(running):
             if process.poll() is not None:

@@ -224,6 +224,12 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
     runs = train_all.runs()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         configs = {name: compose(config_name="train", overrides=overrides) for name, overrides in runs.items()}
+    for name, cfg in configs.items():
+        start = cfg.optim.anneal_from_frames
+        assert start is None or 0 <= start < cfg.collector.total_frames, name
+    for name, (parent, _) in train_all.FORKS.items():  # a fork goes on in its parent's env, past its end
+        assert configs[name].env == configs[parent].env, name
+        assert configs[name].collector.total_frames > configs[parent].collector.total_frames, name
     assert sorted(evaluate_agents.SHIPPED.values()) == sorted(
         f"{s}-{d}" for s in ("paper", "zhao") for d in ("rs", "cut1", "cut2"))
     for run, checkpoint in evaluate_agents.SHIPPED.items():
@@ -236,21 +242,26 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
 
 @pytest.mark.slow
 def test_annealed_learning_rates_reach_zero_at_the_last_frame_and_a_bad_start_is_refused(tmp_path):
-    """optim.anneal_from_frames: the logged factor decays from 1, the final optimiser state holds
-    learning rate 0 for actor and critic, and a start at or past the budget is a one-line error."""
+    """optim.anneal_from_frames: each batch of 64 frames trains at the factor of the frames
+    collected before it, (256 - frames) / (256 - 64) from frame 64 on; the last batch's rates are
+    in the final optimiser state; a start at or past the budget is a one-line error."""
     import csv
 
     run = tmp_path / "run"
     result = train(run, "loss=ppo", "optim.batch_size=32", "collector.total_frames=256", "logger.log_every=1",
-                   "optim.anneal_from_frames=64")
+                   "optim.anneal_from_frames=64", "optim.actor_lr=1e-3", "optim.critic_lr=3e-3")
     assert result.returncode == 0, result.stderr[-3000:]
-    lrs = [group["lr"] for name in ("actor", "critic")
-           for group in load_checkpoint(run / "final.pt")["optimizers"][name]["param_groups"]]
-    assert lrs and all(lr == 0.0 for lr in lrs)
+    optimizers = load_checkpoint(run / "final.pt")["optimizers"]
+    assert [group["lr"] for group in optimizers["actor"]["param_groups"]] == pytest.approx([1e-3 / 3])
+    assert [group["lr"] for group in optimizers["critic"]["param_groups"]] == pytest.approx([3e-3 / 3])
     rows = list(csv.reader(next((run / "logs").rglob("lr_factor.csv")).open()))
     factors = [float(row[1]) for row in rows if row[0].isdigit()]
-    # frames 64 (start) .. 256: the factor before each batch's updates is (256 - frames) / 192
-    assert factors == pytest.approx([(256 - frames) / 192 for frames in (64, 128, 192, 256)])
+    assert factors == pytest.approx([1.0, 1.0, 2 / 3, 1 / 3])  # batches after 0, 64, 128, 192 frames
+    # resumed with a larger budget and no schedule: the configured rates again, not the checkpoint's
+    more = train(run, "loss=ppo", "optim.batch_size=32", "collector.total_frames=320", "optim.actor_lr=1e-3",
+                 "optim.critic_lr=3e-3")
+    assert more.returncode == 0, more.stderr[-3000:]
+    assert load_checkpoint(run / "final.pt")["optimizers"]["actor"]["param_groups"][0]["lr"] == pytest.approx(1e-3)
     refused = train(tmp_path / "bad", "collector.total_frames=256", "optim.anneal_from_frames=256")
     assert refused.returncode == 2 and "optim.anneal_from_frames=256" in refused.stderr
 
@@ -305,3 +316,28 @@ def test_a_tiny_run_with_async_collection_trains_and_counts_its_frames(tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
     progress = json.loads((tmp_path / "run" / "progress.json").read_text())
     assert progress["frames"] == 256 and progress["updates"] > 0
+
+
+def test_a_fork_starts_as_a_copy_of_its_parents_checkpoints_and_logs(tmp_path, monkeypatch):
+    """train_all.fork: the parent's checkpoint.pt, best.pt and CSV logs, not its wandb run,
+    final.pt, progress.json or hidden files; an existing fork folder is left alone."""
+    import sys
+
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        import train_all
+    finally:
+        sys.path.pop(0)
+    monkeypatch.setattr(train_all, "ROOT", tmp_path)
+    monkeypatch.setattr(train_all, "FORKS", {"child": ("parent", [])})
+    parent = tmp_path / "outputs" / "runs" / "parent"
+    for name in ("checkpoint.pt", "best.pt", "final.pt", "progress.json", "logs/csv/x.csv", "wandb/run", ".hydra/c"):
+        (parent / name).parent.mkdir(parents=True, exist_ok=True)
+        (parent / name).write_text(name)
+    train_all.fork("child")
+    child = tmp_path / "outputs" / "runs" / "child"
+    assert sorted(str(p.relative_to(child)) for p in child.rglob("*") if p.is_file()) == [
+        "best.pt", "checkpoint.pt", "logs/csv/x.csv"]
+    (child / "checkpoint.pt").write_text("trained further")
+    train_all.fork("child")
+    assert (child / "checkpoint.pt").read_text() == "trained further"

@@ -5,7 +5,8 @@ backend: local
 workers: 1
 sync: true                  # false (local backend): TorchRL's MultiAsyncCollector, each worker process
                             # collecting its next batch of envs * steps frames while the learner trains
-                            # on the last one (the acting weights one batch stale), also with workers: 1
+                            # on the last one, acting with the learner's weights as they change (shared
+                            # memory); also with workers: 1
 envs: 16
 steps: 16
 total_frames: 100000        # the paper: 1,000 epochs of at most 100 steps
