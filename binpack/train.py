@@ -230,7 +230,6 @@ def train(cfg, run_dir: Path) -> dict:
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final
-    if remaining > 0:
         collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
                           remaining)
     return finish(cfg, run_dir, actor, progress, save)

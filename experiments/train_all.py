@@ -39,8 +39,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
 # parent's), with the parent's overrides and a longer budget, plus their own
 FORKS = {"zhao-cut2-ppo-diffusion-anneal": ("zhao-cut2-ppo-diffusion", ["optim.anneal_from_frames=2000000"])}
-
-
+# the frame from which a run's learning rates decay linearly to 0 at its budget
 ANNEAL_FROM = {"zhao2-rs-ppo-diffusion": 1_000_000, "zhao2-cut1-ppo-diffusion": 1_581_056,
                "zhao2-cut2-ppo-diffusion": 1_000_000}
 

@@ -1,6 +1,7 @@
 # TorchRL collection: `workers` collectors (one process each when > 1: MultiSyncCollector), each
 # stepping one batched PackingEnv of `envs` bins for `steps` steps per batch, so a batch holds
-# workers * envs * steps frames (envs * steps with sync: false). backend: local | ray (TorchRL's RayCollector; `distributed` extra).
+# workers * envs * steps frames (envs * steps with sync: false). backend: local | ray (TorchRL's
+# RayCollector; `distributed` extra).
 backend: local
 workers: 1
 sync: true                  # false (local backend): TorchRL's MultiAsyncCollector, each worker process
