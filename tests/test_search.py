@@ -1,11 +1,10 @@
 """Decision-time search (binpack.modules.search.CriticLookahead)."""
 
+import pytest
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from binpack.envs import PackingEnv
-import pytest
-
 from binpack.modules import CategoricalLogits, TwinQCritic, ValueNetwork, make_actor
 from binpack.modules.search import CriticLookahead
 
