@@ -13,6 +13,8 @@ import ray  # noqa: F401  (the distributed extra; an ImportError here fails the 
 import torch
 from hydra import compose, initialize_config_dir
 
+from helpers import logits_made_by
+
 from binpack.distributed import PackingRayCollector, ray_init_config, remote_config
 from binpack.factory import make_agent, make_collector, make_env
 from binpack.modules import logits_module_of
@@ -92,28 +94,20 @@ def test_ray_collector_yields_local_shaped_batches_of_feasible_actions_from_both
 
 def test_weight_updates_reach_the_remote_workers(local_ray):
     cfg = config("agent=categorical")  # deterministic logits: the remote ones can be recomputed
-
-    def remote_logits_were_made_by(module, batch):
-        observation = batch.select(*module.in_keys).reshape(-1)
-        with torch.no_grad():
-            expected = module(observation.clone())["logits"]
-        # the same weights agree to float rounding (other threads, other sums); others by far more
-        return torch.allclose(batch["logits"].reshape(expected.shape), expected, rtol=1e-4, atol=1e-4)
-
     actor, collector = collector_of(cfg)
     logits = logits_module_of(actor)
     try:
         batches = iter(collector)
-        assert remote_logits_were_made_by(logits, next(batches))  # start: the learner's weights
+        assert logits_made_by(logits, next(batches))  # start: the learner's weights
         before = copy.deepcopy(logits)
         with torch.no_grad():
             for parameter in logits.parameters():
                 parameter.add_(0.1 * torch.randn_like(parameter))
         stale = next(batches)  # not sent yet: the workers still act with the old weights
-        assert remote_logits_were_made_by(before, stale) and not remote_logits_were_made_by(logits, stale)
+        assert logits_made_by(before, stale) and not logits_made_by(logits, stale)
         collector.update_policy_weights_()
         fresh = next(batches)
-        assert remote_logits_were_made_by(logits, fresh) and not remote_logits_were_made_by(before, fresh)
+        assert logits_made_by(logits, fresh) and not logits_made_by(before, fresh)
     finally:
         collector.shutdown()
 

@@ -9,6 +9,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from helpers import logits_made_by
+
 from binpack.checkpoint import load_checkpoint
 from binpack.envs import PackingEnv
 
@@ -21,6 +23,17 @@ TINY = [
 ]
 DIFFUSION = ["agent.diffusion.steps=10", "agent.diffusion.train_steps=2"]
 ZHAO = ["env=cut1", "env.orientations=2", "env.support=zhao"]
+
+
+def experiment_script(name: str):
+    """A module of experiments/ (the scripts import each other by name, as when run)."""
+    import importlib
+
+    sys.path.insert(0, str(ROOT / "experiments"))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(ROOT / "experiments"))
 
 
 def train(run_dir, *overrides, timeout=300):
@@ -211,16 +224,9 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
     """experiments/train_all.py's overrides compose (a renamed config key fails here, not two
     hours into a run), and evaluate_agents.SHIPPED maps six of its runs onto the six shipped
     checkpoints, each trained in the env of the checkpoint's name."""
-    import sys
-
     from hydra import compose, initialize_config_dir
 
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        import evaluate_agents
-        import train_all
-    finally:
-        sys.path.remove(str(ROOT / "experiments"))
+    evaluate_agents, train_all = experiment_script("evaluate_agents"), experiment_script("train_all")
     runs = train_all.runs()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
         configs = {name: compose(config_name="train", overrides=overrides) for name, overrides in runs.items()}
@@ -282,18 +288,12 @@ def test_async_collection_yields_one_workers_batches_and_follows_the_learners_we
     actor, _ = make_agent(cfg, make_env(cfg, batch_size=1))
     logits = logits_module_of(actor)
 
-    def made_by(module, batch):
-        observation = batch.select(*module.in_keys).reshape(-1)
-        with torch.no_grad():
-            expected = module(observation.clone())["logits"]
-        return torch.allclose(batch["logits"].reshape(expected.shape), expected, rtol=1e-4, atol=1e-4)
-
     threads = torch.get_num_threads()
     collector = make_collector(cfg, actor, env_seed=0, total_frames=-1)
     try:
         batches = iter(collector)
         first = next(batches)
-        assert first.batch_size == (4, 16) and made_by(logits, first)
+        assert first.batch_size == (4, 16) and logits_made_by(logits, first)
         assert first["action_mask"].gather(-1, first["action"].unsqueeze(-1)).all()
         before = copy.deepcopy(logits)
         with torch.no_grad():
@@ -303,7 +303,7 @@ def test_async_collection_yields_one_workers_batches_and_follows_the_learners_we
         collector.update_policy_weights_()
         next(batches)
         fresh = next(batches)
-        assert made_by(logits, fresh) and not made_by(before, fresh)
+        assert logits_made_by(logits, fresh) and not logits_made_by(before, fresh)
         assert torch.get_num_threads() == cfg.threads  # the learner's threads, not lowered per worker
     finally:
         collector.shutdown()
@@ -321,13 +321,7 @@ def test_a_tiny_run_with_async_collection_trains_and_counts_its_frames(tmp_path)
 def test_a_fork_starts_as_a_copy_of_its_parents_checkpoints_and_logs(tmp_path, monkeypatch):
     """train_all.fork: the parent's checkpoint.pt, best.pt and CSV logs, not its wandb run,
     final.pt, progress.json or hidden files; an existing fork folder is left alone."""
-    import sys
-
-    sys.path.insert(0, str(ROOT / "experiments"))
-    try:
-        import train_all
-    finally:
-        sys.path.pop(0)
+    train_all = experiment_script("train_all")
     monkeypatch.setattr(train_all, "ROOT", tmp_path)
     monkeypatch.setattr(train_all, "FORKS", {"child": ("parent", [])})
     parent = tmp_path / "outputs" / "runs" / "parent"
