@@ -6,8 +6,8 @@ in one quiet pass (``experiments/results/latency.json``, preferred over the eval
 when present; see ``experiments/latency.py``) and the published figures
 (:mod:`binpack.published`), and rewrites the blocks between ``<!-- table:NAME -->`` and
 ``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper``, ``zhao``,
-``equal_frames``, ``zhao_pilots`` (validation curves, ``results/curves/*.json``) or ``physics``,
-the latter copied from ``results/physics/table.md``).
+``equal_frames``, ``zhao_pilots`` (validation curves, ``results/curves/*.json``), ``policy_q``
+(``results/policy_q_search.json``) or ``physics``, the latter copied from ``results/physics/table.md``).
 
     python experiments/report.py
 """
@@ -197,6 +197,22 @@ def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...], seeds
     return "\n".join(lines) + "\n"
 
 
+def policy_q_table() -> str:
+    """Validation of the PPO agents' decision rules with a Q critic fitted to their policy
+    (``results/policy_q_search.json``, ``experiments/policy_q_search.py``)."""
+    results = json.loads((RESULTS / "policy_q_search.json").read_text())
+    rules = list(next(iter(results.values()))["validation"])
+    lines = ["| run | Q target | Q fit (frames, minutes, error / target variance) | " + " | ".join(rules) + " |",
+             "|---|---|---|" + "---|" * len(rules)]
+    for entry in results.values():
+        target = "r + gamma V(s')" if entry["lambda"] == 0 else f"GAE lambda-return ({entry['lambda']:g})"
+        fit = (f"{entry['frames'] / 1e6:.1f}M, {entry['wall_s'] / 60:.0f}, "
+               f"{entry['final_q_mse']:.2f} / {entry['target_variance']:.2f}")
+        lines.append(f"| `{entry['run']}` | {target} | {fit} | "
+                     + " | ".join(f"{100 * entry['validation'][rule]:.1f}%" for rule in rules) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     text = README.read_text()
     physics = RESULTS / "physics" / "table.md"
@@ -205,6 +221,8 @@ def main() -> None:
               ("zhao_pilots", equal_frames_table(ZHAO_PILOTS, ZHAO_CHECKPOINTS))]
     if physics.exists():
         tables.append(("physics", physics.read_text()))
+    if (RESULTS / "policy_q_search.json").exists():
+        tables.append(("policy_q", policy_q_table()))
     for name, table in tables:
         pattern = re.compile(rf"(<!-- table:{name} -->\n).*?(<!-- /table:{name} -->)", re.S)
         if not pattern.search(text):
