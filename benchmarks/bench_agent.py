@@ -7,8 +7,9 @@
 * Training: env frames/s, sampled transitions/s and gradient updates/s of ``binpack.train`` on
   both cores (one process, ``threads=2``; the async row: learner and collection worker one
   thread each) for ``--frames`` frames, for the tuned configuration
-  (``+experiment=scale_diffusion``, replay ratio 1) with in-process and with async collection,
-  PPO and the Table II defaults; validation is off during the measurement.
+  (``+experiment=scale_diffusion``, replay ratio 1) in float32, with the learner in bfloat16
+  (``precision=bfloat16``) and with async collection, PPO and the Table II defaults;
+  validation is off during the measurement.
 
     python benchmarks/bench_agent.py --out benchmarks/results/agent.json
 """
@@ -63,6 +64,8 @@ def latency(decisions: int) -> list[dict]:
 # (label, overrides, share of --frames): the Table II defaults run at about 150 frames/s
 TRAINING = [
     ("scale_diffusion (tuned: candidates, 256 envs, batch 256, replay ratio 1)", ["+experiment=scale_diffusion"], 1.0),
+    ("scale_diffusion, precision=bfloat16 (the learner's hidden layers in bfloat16, output layers float32)",
+     ["+experiment=scale_diffusion", "precision=bfloat16"], 1.0),
     ("scale_diffusion, async collection (a worker process collects while the learner trains, 1 thread each)",
      ["+experiment=scale_diffusion", "collector.sync=false", "threads=1"], 1.0),
     ("scale_ppo categorical (PPO, 4 epochs over 8,192-frame batches)", ["+experiment=scale_ppo", "agent=categorical"],

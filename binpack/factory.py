@@ -163,6 +163,30 @@ def make_advantage(cfg, critic):
     return GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic, average_gae=False)
 
 
+PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}
+
+
+def learner_autocast(cfg):
+    """The context the learner's losses run in: nothing for ``precision=float32``; for
+    ``bfloat16`` ``torch.autocast`` on ``cfg.device`` (hidden layers in bfloat16, the output
+    layers in float32: :mod:`binpack.modules.precision`). Acting, validation and evaluation
+    always run in float32.
+
+    >>> from omegaconf import OmegaConf
+    >>> with learner_autocast(OmegaConf.create({"precision": "bfloat16", "device": "cpu"})):
+    ...     torch.ones(2, 2).mm(torch.ones(2, 2)).dtype
+    torch.bfloat16
+    """
+    import contextlib
+
+    precision = cfg.get("precision", "float32")
+    if precision not in PRECISIONS:
+        raise ValueError(f"precision={precision!r}: expected one of {sorted(PRECISIONS)}")
+    if PRECISIONS[precision] is None:
+        return contextlib.nullcontext()
+    return torch.autocast(torch.device(cfg.get("device") or "cpu").type, dtype=PRECISIONS[precision])
+
+
 def make_optimizers(cfg, loss) -> dict[str, torch.optim.Optimizer]:
     """Adam for the actor (mask predictor included), the critic(s) and (SAC) the temperature."""
     optim = cfg.optim

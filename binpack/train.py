@@ -43,6 +43,7 @@ from binpack.rollout import run_episodes
 from binpack.factory import (
     agent_config,
     anneal_learning_rates,
+    learner_autocast,
     frames_per_batch,
     make_advantage,
     make_agent,
@@ -127,7 +128,8 @@ class SACLearner:
         critic_only = progress["frames"] < cfg.optim.actor_start_frames
         while self.credit >= 1:
             self.credit -= 1
-            terms = self.loss(self.buffer.sample().to(cfg.device))
+            with learner_autocast(cfg):
+                terms = self.loss(self.buffer.sample().to(cfg.device))
             if critic_only:
                 terms = {key: value for key, value in terms.items() if not key.startswith("loss_") or key == "loss_qvalue"}
             optimize(terms, self.optimizers, self.parameters, cfg.optim.grad_clip)
@@ -157,7 +159,8 @@ class PPOLearner:
         for _ in range(cfg.loss.epochs):
             order = torch.randperm(flat.numel(), device=flat.device)
             for start in range(0, flat.numel(), cfg.optim.batch_size):
-                terms = self.loss(flat[order[start:start + cfg.optim.batch_size]])
+                with learner_autocast(cfg):
+                    terms = self.loss(flat[order[start:start + cfg.optim.batch_size]])
                 optimize(terms, self.optimizers, self.parameters, cfg.optim.grad_clip)
                 progress["updates"] += 1
                 progress["sampled"] += min(cfg.optim.batch_size, flat.numel() - start)
@@ -226,7 +229,9 @@ def train(cfg, run_dir: Path) -> dict:
         save_checkpoint(path, env_config=env_config, agent=agent, config=full_config, actor=actor, critic=critic,
                         loss=loss, optimizers=optimizers, progress=progress, rng=torch.get_rng_state())
 
-    anneal_learning_rates(cfg, optimizers, progress["frames"])  # a bad anneal_from_frames fails here, not later
+    # a bad anneal_from_frames or precision fails here, not later
+    anneal_learning_rates(cfg, optimizers, progress["frames"])
+    learner_autocast(cfg)
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final

@@ -15,6 +15,7 @@ env:
 seed: 0
 threads: 2                  # torch threads of the learner
 device: cpu                 # torch device of the networks, losses and replay storage (cuda: a GPU)
+precision: float32          # the learner's arithmetic: float32 | bfloat16 (torch.autocast; output layers stay float32)
 progress_bar: true          # tqdm on the terminal (progress lines also go to train.log)
 resume: true                # continue from the run folder's checkpoint.pt when present
 validation:

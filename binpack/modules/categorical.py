@@ -23,6 +23,7 @@ from torch import nn
 from binpack.modules.critic import CandidateScorer
 from binpack.modules.encoder import StateEncoder, candidate_input_size, candidate_inputs
 from binpack.modules.policy import LogitsModule, start_near_zero
+from binpack.modules.precision import OutputConv2d, OutputLinear
 
 
 class CategoricalLogits(LogitsModule):
@@ -46,8 +47,8 @@ class CategoricalLogits(LogitsModule):
         self.encoder = StateEncoder(self.in_channels, (L, W), channels, embedding)
         width = self.encoder.out_channels
         if action_mode == "grid":
-            self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
-            self.global_ = nn.Linear(embedding, self.num_actions)
+            self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), OutputConv2d(hidden, orientations, 1))
+            self.global_ = OutputLinear(embedding, self.num_actions)
         else:
             self.score = CandidateScorer(candidate_input_size(width), embedding, hidden, layers=1)
             if self.prior_scale:

@@ -40,6 +40,7 @@ from binpack.modules.encoder import (
     prepare_observation,
 )
 from binpack.modules.policy import make_planes, num_actions
+from binpack.modules.precision import OutputConv2d, OutputLinear
 
 
 class CandidateScorer(nn.Module):
@@ -53,7 +54,7 @@ class CandidateScorer(nn.Module):
         body: list[nn.Module] = []
         for _ in range(layers - 1):
             body += [nn.ReLU(), nn.Linear(hidden, hidden)]
-        self.body = nn.Sequential(*body, nn.ReLU(), nn.Linear(hidden, 1))
+        self.body = nn.Sequential(*body, nn.ReLU(), OutputLinear(hidden, 1))
 
     def forward(self, candidates: torch.Tensor, flat: torch.Tensor) -> torch.Tensor:
         hidden = self.per_candidate(candidates) + self.per_state(flat).unsqueeze(1)
@@ -89,8 +90,8 @@ class QHead(nn.Module):
         self.action_mode = action_mode
         width, embedding = encoder.out_channels, encoder.embedding
         if action_mode == "grid":
-            self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), nn.Conv2d(hidden, orientations, 1))
-            self.global_ = nn.Linear(embedding, orientations * L * W)
+            self.local = nn.Sequential(nn.Conv2d(width, hidden, 1), nn.ReLU(), OutputConv2d(hidden, orientations, 1))
+            self.global_ = OutputLinear(embedding, orientations * L * W)
         else:
             self.score = CandidateScorer(candidate_input_size(width), embedding, hidden, layers=2)
 
@@ -197,7 +198,7 @@ class ValueNetwork(_CriticBase):
             self.candidate = nn.Sequential(nn.Linear(candidate_input_size(self.encoder.out_channels), hidden),
                                            nn.ReLU())
             pooled = hidden
-        self.value = nn.Sequential(nn.Linear(embedding + pooled, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.value = nn.Sequential(nn.Linear(embedding + pooled, hidden), nn.ReLU(), OutputLinear(hidden, 1))
         self.out_keys = ["state_value"]
 
     def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:

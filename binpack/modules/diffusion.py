@@ -44,6 +44,7 @@ from torch.nn import functional as F
 
 from binpack.modules.encoder import StateEncoder, candidate_input_size, candidate_inputs
 from binpack.modules.policy import LogitsModule, is_random, start_near_zero
+from binpack.modules.precision import OutputLinear, output_addmm
 
 SAMPLERS = ("ddpm", "ddim")
 PREDICTIONS = ("x0", "epsilon")
@@ -110,7 +111,7 @@ class FlatDenoiser(nn.Module):
         self.x_in = nn.Linear(actions, hidden)
         self.c_in = nn.Linear(condition, hidden, bias=False)
         self.t_in = nn.Sequential(nn.Linear(time_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden))
-        self.body = nn.Sequential(nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU(), nn.Linear(hidden, actions))
+        self.body = nn.Sequential(nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU(), OutputLinear(hidden, actions))
         self.time_dim = time_dim
 
     def prepare(self, condition: torch.Tensor, timesteps: torch.Tensor, extra: torch.Tensor | None = None):
@@ -123,7 +124,7 @@ class FlatDenoiser(nn.Module):
         hidden = F.silu(torch.addmm(condition + times[step], x, self.x_in.weight.t()))
         second, last = self.body[1], self.body[3]
         hidden = F.silu(torch.addmm(second.bias, hidden, second.weight.t()))
-        return torch.addmm(last.bias, hidden, last.weight.t())
+        return output_addmm(last.bias, hidden, last.weight)
 
     def predict(self, x: torch.Tensor, condition: torch.Tensor, t: torch.Tensor, extra=None) -> torch.Tensor:
         """epsilon for a batch of (x_t, t) pairs, ``t`` (N,) step indices (the denoising loss)."""
@@ -141,7 +142,7 @@ class SetDenoiser(nn.Module):
         self.e_in = nn.Linear(features, hidden, bias=False)
         self.c_in = nn.Linear(condition, hidden, bias=False)
         self.t_in = nn.Sequential(nn.Linear(time_dim, hidden), nn.SiLU(), nn.Linear(hidden, hidden))
-        self.body = nn.Sequential(nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU(), nn.Linear(hidden, 1))
+        self.body = nn.Sequential(nn.SiLU(), nn.Linear(hidden, hidden), nn.SiLU(), OutputLinear(hidden, 1))
         self.time_dim = time_dim
 
     def prepare(self, condition: torch.Tensor, timesteps: torch.Tensor, extra: torch.Tensor | None = None):
