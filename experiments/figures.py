@@ -110,6 +110,7 @@ PAPER_RUNS = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
               ("centred chain + teacher (confidence 0.5)", "paper-{d}-centre-teacher", "tab:pink", "-"),
               ("diffusion, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
               ("diffusion, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
+              ("diffusion, seed 1, bfloat16 learner", "paper-{d}-seed1-bf16", "tab:brown", ":"),
               ("categorical", "categorical-paper-{d}", "tab:orange", "-"),
               ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-"),
               ("diffusion, PPO", "ppo-diffusion-paper-{d}", "tab:olive", "-")]
@@ -120,6 +121,7 @@ ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:
              ("1 or., diffusion PPO continued, lr annealed (shipped on CUT-2)", "zhao-{d}-ppo-diffusion-anneal",
               "tab:red", ":"),
              ("2 or., diffusion PPO", "zhao2-{d}-ppo-diffusion", "tab:olive", "--"),
+             ("2 or., diffusion PPO, rates restarted at 1.4M", "zhao2-{d}-ppo-diffusion-restart", "tab:red", "--"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 

@@ -109,6 +109,8 @@ def zhao_table() -> str:
                  "critic search", "agents"),
                 ("**diffusion actor**, PPO continued 0.6M frames, learning rates annealed to 0",
                  {d: f"{setting}-{d}-ppo-diffusion-anneal" for d in DATASETS}, "trained chain", "agents"),
+                ("**diffusion actor**, PPO continued, learning rates restarted and annealed to 0",
+                 {d: f"{setting}-{d}-ppo-diffusion-restart" for d in DATASETS}, "trained chain", "agents"),
                 ("previous diffusion agents (DDIM 5)", sac, "trained chain", "agents_v1")):
             row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
@@ -122,6 +124,7 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "paper-rs": "shipped configuration, seed 0",
     "paper-rs-seed1": "seed 1",
     "paper-rs-seed2": "seed 2",
+    "paper-rs-seed1-bf16": "seed 1, the learner in bfloat16 (`precision=bfloat16`)",
     "categorical-paper-rs": "categorical actor",
     "ppo-paper-rs": "categorical actor, PPO",
     "ppo-diffusion-paper-rs": "diffusion actor, PPO",
@@ -141,6 +144,8 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
     "zhao-cut2-ppo-diffusion-anneal": "CUT-2, the same continued from 2.0M frames, learning rates annealed to 0 at 2.6M (shipped)",
     "zhao2-rs": "2 orientations, RS, SAC",
     "zhao2-rs-ppo-diffusion": "2 orientations, RS, PPO with the diffusion actor (learning rates annealed from 1.0M)",
+    "zhao2-rs-ppo-diffusion-restart": "2 orientations, RS, the same continued from 1.4M frames, the rates restarted "
+                                      "and annealed to 0 at 2.2M",
     "zhao2-cut1": "2 orientations, CUT-1, SAC",
     "zhao2-cut1-ppo-diffusion": "2 orientations, CUT-1, PPO with the diffusion actor (learning rates annealed from 1.58M)",
     "zhao2-cut2": "2 orientations, CUT-2, SAC",
@@ -148,7 +153,7 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
-ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_400_000)
+ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_200_000, 2_400_000)
 
 
 def validation_at(run: str, frames: int) -> float | None:

@@ -33,12 +33,15 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion": 2_000_000, "zhao2-cut1-ppo-diffusion": 2_000_000,
           "zhao2-cut2-ppo-diffusion": 1_400_000, "zhao2-rs-ppo-diffusion": 1_400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000,
-          "zhao-cut2-ppo-diffusion-anneal": 2_600_000}
+          "zhao-cut2-ppo-diffusion-anneal": 2_600_000, "zhao2-rs-ppo-diffusion-restart": 2_200_000,
+          "paper-rs-seed1-bf16": 600_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
 # parent's), with the parent's overrides and a longer budget, plus their own
-FORKS = {"zhao-cut2-ppo-diffusion-anneal": ("zhao-cut2-ppo-diffusion", ["optim.anneal_from_frames=2000000"])}
+FORKS = {"zhao-cut2-ppo-diffusion-anneal": ("zhao-cut2-ppo-diffusion", ["optim.anneal_from_frames=2000000"]),
+         # RS was still rising when its rates reached 0: a warm restart, annealed again over 800,000 frames
+         "zhao2-rs-ppo-diffusion-restart": ("zhao2-rs-ppo-diffusion", ["optim.anneal_from_frames=1400000"])}
 # the frame from which a run's learning rates decay linearly to 0 at its budget
 ANNEAL_FROM = {"zhao2-rs-ppo-diffusion": 1_000_000, "zhao2-cut1-ppo-diffusion": 1_581_056,
                "zhao2-cut2-ppo-diffusion": 1_000_000}
@@ -54,6 +57,8 @@ def runs() -> dict[str, list[str]]:
     table["categorical-paper-rs"] = ["+experiment=scale", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for seed in (1, 2):
         table[f"paper-rs-seed{seed}"] = [*diffusion, "env=rs", *SETTINGS["paper"], f"seed={seed}"]
+    # the learner in bfloat16, against paper-rs-seed1 (same seed, float32)
+    table["paper-rs-seed1-bf16"] = [*table["paper-rs-seed1"], "precision=bfloat16"]
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
