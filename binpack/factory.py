@@ -20,6 +20,7 @@ Example:
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 import torch
@@ -163,7 +164,7 @@ def make_advantage(cfg, critic):
     return GAE(gamma=cfg.loss.gamma, lmbda=cfg.loss.lmbda, value_network=critic, average_gae=False)
 
 
-PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}
+PRECISIONS = {"float32": None, "bfloat16": torch.bfloat16}  # precision -> the learner's autocast dtype
 
 
 def learner_autocast(cfg):
@@ -177,8 +178,6 @@ def learner_autocast(cfg):
     ...     torch.ones(2, 2).mm(torch.ones(2, 2)).dtype
     torch.bfloat16
     """
-    import contextlib
-
     precision = cfg.get("precision", "float32")
     if precision not in PRECISIONS:
         raise ValueError(f"precision={precision!r}: expected one of {sorted(PRECISIONS)}")

@@ -43,8 +43,8 @@ from binpack.rollout import run_episodes
 from binpack.factory import (
     agent_config,
     anneal_learning_rates,
-    learner_autocast,
     frames_per_batch,
+    learner_autocast,
     make_advantage,
     make_agent,
     make_collector,
@@ -231,7 +231,7 @@ def train(cfg, run_dir: Path) -> dict:
 
     # a bad anneal_from_frames or precision fails here, not later
     anneal_learning_rates(cfg, optimizers, progress["frames"])
-    learner_autocast(cfg)
+    learner_autocast(cfg)  # builds the context without entering it: the check alone
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final

@@ -8,13 +8,15 @@ script fits Q of a frozen PPO agent afterwards (policy evaluation, no change to 
    (256 envs, a seed apart from training and validation);
 2. regress a twin Q critic (the SAC agents' architecture, a fresh one) on the taken actions,
    at two sampled transitions per collected frame from a 300,000-transition replay, towards
-   GAE's lambda-return of the frozen V (``--lmbda 0``: the one-step target r + gamma V(s'));
-3. validate on the run's own validation sequences (200, ``validation.seed``): the plain
+   the one-step target r + gamma V(s') of the frozen V (the default, ``--lmbda 0``) or GAE's
+   lambda-return (``--lmbda L``);
+3. validate on the run's own validation sequences (``validation.num_sequences`` at
+   ``validation.seed``; 200 for the runs of ``train_all.py``): the plain
    policy, :class:`~binpack.modules.search.CriticLookahead` with the fitted Q (top 3 and 2),
    the fitted Q's argmax over the actor's top 3, and the re-ranking
    ``argmax log pi(a|s) + Q(s, a) / eta`` (one step of KL-regularised policy improvement).
 
-    python experiments/policy_q_search.py --only zhao2-cut2-ppo-diffusion [--frames 600000] [--lmbda 0]
+    python experiments/policy_q_search.py --only zhao2-cut2-ppo-diffusion [--frames 600000] [--lmbda 0.95]
 
 Results: ``experiments/results/policy_q_search.json`` (one entry per run and lambda); the fitted
 checkpoints stay in ``outputs/policy_q/``.
@@ -106,7 +108,7 @@ def fit(run: str, frames: int, lmbda: float, out: Path) -> dict:
     for batch in collector:
         with torch.no_grad():
             advantage(batch)
-        transitions = stored_transitions(batch, cfg.env.container)
+        transitions = stored_transitions(batch, cfg.env.container).exclude("chain_noise")
         transitions.set("value_target", batch["value_target"].reshape(-1, 1))
         replay.extend(transitions)
         seen += batch.numel()
@@ -127,19 +129,20 @@ def fit(run: str, frames: int, lmbda: float, out: Path) -> dict:
     wall = time.perf_counter() - start
     save_checkpoint(out, env_config=payload["env"], agent=agent, config=payload["config"],
                     actor=logits_module_of(actor), critic=q_critic, progress=payload.get("progress"))
+    # the last batch's training error (in-sample) against the spread of its targets over states
     return {"frames": seen, "wall_s": wall, "final_q_mse": sum(error) / len(error),
             "target_variance": target_variance}
 
 
 def validate(path: Path) -> dict:
-    """Mean validation utilisation of each decision rule (200 sequences of the run's validation seed)."""
+    """Mean validation utilisation of each decision rule on the run's validation sequences."""
     from binpack.checkpoint import load_checkpoint, policy_from_checkpoint
     from binpack.factory import make_env
     from binpack.modules import logits_module_of
     from binpack.rollout import run_episodes
 
     cfg = OmegaConf.create(load_checkpoint(path)["config"])
-    count = 200
+    count = cfg.validation.num_sequences
 
     def score(make_policy) -> float:
         env = make_env(cfg, batch_size=count, seed=cfg.validation.seed)

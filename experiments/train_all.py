@@ -90,8 +90,9 @@ def runs() -> dict[str, list[str]]:
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():
         table[name].append(f"optim.anneal_from_frames={start}")
-    for name, (parent, extra) in FORKS.items():
-        table[name] = [*table[parent], *extra]
+    for name, (parent, extra) in FORKS.items():  # the fork's own values replace the parent's
+        replaced = {override.split("=")[0] for override in extra}
+        table[name] = [*(o for o in table[parent] if o.split("=")[0] not in replaced), *extra]
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 

@@ -44,6 +44,7 @@ from torchrl.modules import MaskedCategorical, ProbabilisticActor
 from binpack.batched import EnvShape, PackingModule
 from binpack.modules.encoder import observation_in_keys, prepare_observation
 from binpack.modules.features import CANDIDATE_FEATURES, PlacementPlanes
+from binpack.modules.precision import OutputLinear
 
 MASKED_LOGIT = -1e9  # finite: -inf makes NaN in masked softmax / SAC targets
 MASK_MODES = ("true", "predicted")
@@ -193,7 +194,7 @@ class MaskPredictor(nn.Module):
 
     def __init__(self, embedding: int, actions: int, hidden: int = 256) -> None:
         super().__init__()
-        self.net = nn.Sequential(nn.Linear(embedding, hidden), nn.ReLU(), nn.Linear(hidden, actions))
+        self.net = nn.Sequential(nn.Linear(embedding, hidden), nn.ReLU(), OutputLinear(hidden, actions))
 
     def forward(self, flat: torch.Tensor) -> torch.Tensor:
         return self.net(flat)

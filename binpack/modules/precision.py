@@ -3,9 +3,11 @@
 With ``torch.autocast(dtype=torch.bfloat16)`` (the learner's option: AMX units on recent x86
 CPUs, tensor cores on GPUs) every linear and conv layer computes in bfloat16, whose 8-bit
 mantissa rounds a Q value of 8 to steps of 0.06, coarser than the gaps between the candidates
-the actor must rank. The networks' output layers are these subclasses instead: the same
-parameters (state dicts are unchanged), computed in float32 whatever the autocast state, so
-bfloat16 speeds up the hidden layers and the scores stay exact to float32.
+the actor must rank. The networks' output layers (Q, V, logits, feasibility logits, the
+denoiser's output) are these subclasses instead: the same parameters (state dicts are
+unchanged), computed in float32 under autocast, so bfloat16 speeds up the hidden layers and the
+scores are not rounded to bfloat16 (they still carry the hidden layers' rounding error).
+Without autocast they are the plain layers.
 
 Example:
     >>> import torch
@@ -30,6 +32,8 @@ class OutputLinear(nn.Linear):
     """``nn.Linear`` computed in float32 (float64 stays float64) under any autocast."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not torch.is_autocast_enabled(x.device.type):  # acting: no context to enter per call
+            return F.linear(x, self.weight, self.bias)
         with torch.autocast(x.device.type, enabled=False):
             return F.linear(_float32(x), self.weight, self.bias)
 
@@ -38,11 +42,15 @@ class OutputConv2d(nn.Conv2d):
     """``nn.Conv2d`` computed in float32 (float64 stays float64) under any autocast."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not torch.is_autocast_enabled(x.device.type):
+            return self._conv_forward(x, self.weight, self.bias)
         with torch.autocast(x.device.type, enabled=False):
             return self._conv_forward(_float32(x), self.weight, self.bias)
 
 
 def output_addmm(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     """``bias + x @ weight.t()`` in float32 under any autocast (a functional output layer)."""
+    if not torch.is_autocast_enabled(x.device.type):
+        return torch.addmm(bias, x, weight.t())
     with torch.autocast(x.device.type, enabled=False):
         return torch.addmm(bias, _float32(x), weight.t())
