@@ -24,33 +24,28 @@ from torch import nn
 from torch.nn import functional as F
 
 
-def _float32(x: torch.Tensor) -> torch.Tensor:
-    return x if x.dtype == torch.float64 else x.float()
+def _in_float32(x: torch.Tensor, layer):
+    """``layer(x)``; under autocast, with autocast off and ``x`` in float32 (float64 stays)."""
+    if not torch.is_autocast_enabled(x.device.type):  # acting: no context to enter per call
+        return layer(x)
+    with torch.autocast(x.device.type, enabled=False):
+        return layer(x if x.dtype == torch.float64 else x.float())
 
 
 class OutputLinear(nn.Linear):
     """``nn.Linear`` computed in float32 (float64 stays float64) under any autocast."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not torch.is_autocast_enabled(x.device.type):  # acting: no context to enter per call
-            return F.linear(x, self.weight, self.bias)
-        with torch.autocast(x.device.type, enabled=False):
-            return F.linear(_float32(x), self.weight, self.bias)
+        return _in_float32(x, lambda v: F.linear(v, self.weight, self.bias))
 
 
 class OutputConv2d(nn.Conv2d):
     """``nn.Conv2d`` computed in float32 (float64 stays float64) under any autocast."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if not torch.is_autocast_enabled(x.device.type):
-            return self._conv_forward(x, self.weight, self.bias)
-        with torch.autocast(x.device.type, enabled=False):
-            return self._conv_forward(_float32(x), self.weight, self.bias)
+        return _in_float32(x, lambda v: self._conv_forward(v, self.weight, self.bias))
 
 
 def output_addmm(bias: torch.Tensor, x: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:
     """``bias + x @ weight.t()`` in float32 under any autocast (a functional output layer)."""
-    if not torch.is_autocast_enabled(x.device.type):
-        return torch.addmm(bias, x, weight.t())
-    with torch.autocast(x.device.type, enabled=False):
-        return torch.addmm(bias, _float32(x), weight.t())
+    return _in_float32(x, lambda v: torch.addmm(bias, v, weight.t()))
