@@ -34,7 +34,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-cut2-ppo-diffusion": 1_400_000, "zhao2-rs-ppo-diffusion": 1_400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000,
           "zhao-cut2-ppo-diffusion-anneal": 2_600_000, "zhao2-rs-ppo-diffusion-restart": 2_200_000,
-          "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_600_000}
+          "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -87,10 +87,11 @@ def runs() -> dict[str, list[str]]:
             table[f"{setting}-{dataset}-ppo-diffusion"] = ["+experiment=scale_ppo_diffusion", "agent=diffusion",
                                                            f"env={dataset}", *SETTINGS[setting]]
     # the 2-orientation CUT-1 gap against the actor's width: encoder, denoiser and critic twice as
-    # wide as scale.yaml's, the rates annealed over the last 400,000 frames
+    # wide as scale.yaml's (about 160 frames/s on one thread: 1.2M frames in about 2 hours), the rates
+    # annealed over the last 400,000 frames
     table["zhao2-cut1-ppo-diffusion-wide"] = [*table["zhao2-cut1-ppo-diffusion"], "agent.channels=[32,64]",
                                               "agent.embedding=256", "agent.hidden=64", "agent.critic_hidden=128",
-                                              "optim.anneal_from_frames=1200000"]
+                                              "optim.anneal_from_frames=800000"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():
