@@ -20,6 +20,8 @@ Example:
     ...     "num_candidates": 64, "lookahead": 1}, agent=agent, config={}, actor=actor, critic=critic)
     >>> policy_from_checkpoint(path, env)(env.reset())["action"].shape
     torch.Size([1])
+    >>> type(agent_from_checkpoint(path, env)[1]).__name__  # the actor and its critic
+    'TwinQCritic'
 """
 
 from __future__ import annotations
@@ -124,14 +126,35 @@ def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):
     ``search`` (``{"top_k": 2, "samples": 4}``) wraps actor and critic in decision-time search
     (:class:`~binpack.modules.search.CriticLookahead`, with the reward scale and discount the
     critic was trained with)."""
+    if search is not None:
+        if not isinstance(search, dict) or set(search) - set(SEARCH_OPTIONS):
+            raise CheckpointError(f"search options must be a mapping of {list(SEARCH_OPTIONS)}, got {search!r}")
+    payload, actor, critic = _trained_agent(path, env, overrides)
+    if search is not None:
+        trained = payload.get("config", {})
+        gamma = trained.get("loss", {}).get("gamma", 0.99)
+        try:
+            return CriticLookahead.from_env(env, actor, critic, reward_scale=payload["env"].get("reward_scale", 1.0),
+                                            gamma=gamma, **search).eval()
+        except ValueError as error:
+            raise CheckpointError(f"{path}: {error}") from None
+    return actor
+
+
+def agent_from_checkpoint(path, env, **overrides):
+    """The trained actor and its critic of a checkpoint, both in eval mode, for ``env``
+    (``overrides`` as for :func:`policy_from_checkpoint`; example in the module docstring)."""
+    _, actor, critic = _trained_agent(path, env, overrides)
+    return actor, critic
+
+
+def _trained_agent(path, env, overrides: dict):
+    """(payload, actor, critic) of a checkpoint, checked against ``env``, weights loaded, eval mode."""
     from binpack.factory import agent_dims, build_agent
 
     payload = load_checkpoint(path)
     check_env_compatible(payload, env, path)
     agent = dict(payload["agent"])
-    if search is not None:
-        if not isinstance(search, dict) or set(search) - set(SEARCH_OPTIONS):
-            raise CheckpointError(f"search options must be a mapping of {list(SEARCH_OPTIONS)}, got {search!r}")
     if overrides:
         if agent.get("name") != "diffusion":
             raise CheckpointError(f"{path}: options {sorted(overrides)} apply to diffusion agents only")
@@ -150,17 +173,7 @@ def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):
         except (RuntimeError, KeyError, TypeError, ValueError) as error:
             problem = _one_line(error)
             raise CheckpointError(f"{path}: its {name} weights do not fit its agent config ({problem})") from None
-    actor.eval()
-    critic.eval()
-    if search is not None:
-        trained = payload.get("config", {})
-        gamma = trained.get("loss", {}).get("gamma", 0.99)
-        try:
-            return CriticLookahead.from_env(env, actor, critic, reward_scale=payload["env"].get("reward_scale", 1.0),
-                                            gamma=gamma, **search).eval()
-        except ValueError as error:
-            raise CheckpointError(f"{path}: {error}") from None
-    return actor
+    return payload, actor.eval(), critic.eval()
 
 
 def _weights(actor):

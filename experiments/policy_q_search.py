@@ -64,25 +64,12 @@ class QRerank(TensorDictModuleBase):
         return td.set("action", score.masked_fill(~mask, -1e9).argmax(1))
 
 
-def trained_agent(path: Path, env):
-    """The actor and critic of a checkpoint, in eval mode."""
-    from binpack.checkpoint import load_checkpoint
-    from binpack.factory import agent_dims, build_agent
-    from binpack.modules import logits_module_of
-
-    payload = load_checkpoint(path)
-    actor, critic = build_agent(payload["agent"], agent_dims(env))
-    logits_module_of(actor).load_state_dict(payload["actor"])
-    critic.load_state_dict(payload["critic"])
-    return actor.eval(), critic.eval()
-
-
 def fit(run: str, frames: int, lmbda: float, out: Path) -> dict:
     """Fit Q of ``run``'s best.pt; writes the checkpoint (the actor and the fitted Q) to ``out``."""
     from torchrl.collectors import Collector
     from torchrl.data import LazyTensorStorage, RandomSampler, TensorDictReplayBuffer
 
-    from binpack.checkpoint import load_checkpoint, save_checkpoint
+    from binpack.checkpoint import agent_from_checkpoint, load_checkpoint, save_checkpoint
     from binpack.factory import agent_dims, build_agent, make_advantage, make_collection_env, make_env, \
         stored_transitions
     from binpack.modules import logits_module_of
@@ -93,7 +80,7 @@ def fit(run: str, frames: int, lmbda: float, out: Path) -> dict:
     if cfg.loss.name != "ppo":
         raise SystemExit(f"{run} was trained with {cfg.loss.name}; this fits Q for PPO agents")
     probe = make_env(cfg, 1)
-    actor, value = trained_agent(source, probe)
+    actor, value = agent_from_checkpoint(source, probe)
     dims = agent_dims(probe)
     agent = dict(payload["agent"], critic="twin_q")
     _, q_critic = build_agent(agent, dims)
@@ -136,7 +123,7 @@ def fit(run: str, frames: int, lmbda: float, out: Path) -> dict:
 
 def validate(path: Path) -> dict:
     """Mean validation utilisation of each decision rule on the run's validation sequences."""
-    from binpack.checkpoint import load_checkpoint, policy_from_checkpoint
+    from binpack.checkpoint import agent_from_checkpoint, load_checkpoint, policy_from_checkpoint
     from binpack.factory import make_env
     from binpack.modules import logits_module_of
     from binpack.rollout import run_episodes
@@ -152,7 +139,7 @@ def validate(path: Path) -> dict:
 
     def rerank(eta):
         def make(env):
-            actor, critic = trained_agent(path, env)
+            actor, critic = agent_from_checkpoint(path, env)
             return QRerank(logits_module_of(actor), critic, eta)
         return make
 
