@@ -21,6 +21,7 @@ Example:
 from __future__ import annotations
 
 import contextlib
+import os
 from pathlib import Path
 
 import torch
@@ -236,9 +237,15 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
 
     collector_cfg = cfg.collector
     envs, workers = collector_cfg.envs, collector_cfg.workers
+    learner_pid = os.getpid()
 
     def env_factory(offset: int):
-        return EnvCreator(lambda: make_collection_env(cfg, envs, seed=env_seed + offset))
+        def create():
+            if os.getpid() != learner_pid:  # a worker process: a seeded stream for the policy's sampling
+                torch.manual_seed(env_seed + offset)
+            return make_collection_env(cfg, envs, seed=env_seed + offset)
+
+        return EnvCreator(create)
 
     common = dict(
         frames_per_batch=frames_per_batch(cfg),

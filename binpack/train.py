@@ -7,6 +7,8 @@ generated sequences through the evaluation harness' code, and writing ``checkpoi
 (every ``checkpoint.every_updates`` updates and ``checkpoint.every_minutes``), ``best.pt``
 (best validation), ``final.pt`` and ``progress.json``. Run the same command again to resume
 from ``checkpoint.pt`` (a run killed after its last frame resumes into its final validation).
+SIGTERM (``kill``, a scheduler's pre-emption) stops a run after its current batch, with a
+checkpoint of that batch, and exits 143; a second SIGTERM ends it at once.
 ``loss=ppo`` trains on-policy with TorchRL's ``ClipPPOLoss`` and ``GAE`` instead. Sweeps:
 ``python -m binpack.train -m agent.diffusion.steps=5,10,100``.
 
@@ -28,8 +30,11 @@ push the new weights to the collector, log, validate, checkpoint.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -168,6 +173,28 @@ class PPOLearner:
         return metrics
 
 
+@contextlib.contextmanager
+def stop_on_sigterm():
+    """Yields an event that SIGTERM sets (the training loop checks it after each batch); while
+    it is set, a second SIGTERM gets the handler that was there before (by default: exit now).
+    Signal handlers belong to the main thread: elsewhere the event is never set."""
+    requested = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield requested
+        return
+
+    def request_stop(signum, frame) -> None:
+        requested.set()
+        signal.signal(signal.SIGTERM, previous)
+        log.warning("SIGTERM: stopping after this batch (a second SIGTERM stops at once)")
+
+    previous = signal.signal(signal.SIGTERM, request_stop)
+    try:
+        yield requested
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def run_config(cfg, probe) -> dict:
     """The env settings a checkpoint records (and a resume must match)."""
     return {**env_kwargs(cfg.env), "container": list(probe.container), "items": cfg.env["items"]}
@@ -235,8 +262,13 @@ def train(cfg, run_dir: Path) -> dict:
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final
-        collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
-                          remaining)
+        with stop_on_sigterm() as stop:
+            collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
+                              remaining, stop)
+        if stop.is_set():
+            log.warning("stopped by SIGTERM at %d frames, checkpoint.pt saved: run the same command to resume",
+                        progress["frames"])
+            raise SystemExit(128 + signal.SIGTERM)
     return finish(cfg, run_dir, actor, progress, save)
 
 
@@ -249,7 +281,7 @@ def payload_weights(payload: dict, actor, critic, loss, optimizers) -> None:
 
 
 def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
-                      remaining) -> None:
+                      remaining, stop: threading.Event) -> None:
     from tqdm.auto import tqdm
 
     learner = (SACLearner(cfg, loss, target_updater, optimizers, probe) if cfg.loss.name == "sac"
@@ -303,6 +335,8 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
             if updates_since >= cfg.checkpoint.every_updates or time_since >= 60 * cfg.checkpoint.every_minutes:
                 save(run_dir / "checkpoint.pt")
                 last_checkpoint = (progress["updates"], time.perf_counter())
+            if stop.is_set():
+                break
     finally:
         bar.close()
         collector.shutdown()

@@ -4,6 +4,8 @@ Each run is ``python -m binpack.train`` with a committed config, in ``outputs/ru
 rerunning resumes unfinished runs from their ``checkpoint.pt`` and skips finished ones.
 
     python experiments/train_all.py [--only paper-rs zhao-cut1 ...] [--parallel 2]
+
+SIGTERM stops the runs after their current batch, each with a checkpoint (rerun to resume).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -34,7 +37,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-cut2-ppo-diffusion": 1_400_000, "zhao2-rs-ppo-diffusion": 1_400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000,
           "zhao-cut2-ppo-diffusion-anneal": 2_600_000, "zhao2-rs-ppo-diffusion-restart": 2_200_000,
-          "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000}
+          "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000,
+          "zhao-cut2-ppo-diffusion-schedule": 2_800_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -92,6 +96,11 @@ def runs() -> dict[str, list[str]]:
     table["zhao2-cut1-ppo-diffusion-wide"] = [*table["zhao2-cut1-ppo-diffusion"], "agent.channels=[32,64]",
                                               "agent.embedding=256", "agent.hidden=64", "agent.critic_hidden=128",
                                               "optim.anneal_from_frames=800000"]
+    # the Zhao CUT-2 gap with a fresh run: the rates annealed from 400,000 frames on instead of after
+    # a plateau at constant rates (zhao-cut2-ppo-diffusion-anneal), the learner in bfloat16 (about 540
+    # frames/s on one thread: 2.8M frames in about 90 minutes)
+    table["zhao-cut2-ppo-diffusion-schedule"] = [*table["zhao-cut2-ppo-diffusion"], "optim.anneal_from_frames=400000",
+                                                 "precision=bfloat16"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():
@@ -140,6 +149,13 @@ def main() -> None:
         if parent and not finished(parent, table[parent]) and parent not in [n for n, _ in queue]:
             raise SystemExit(f"train_all: {name} goes on from {parent}, which is not finished; add --only {parent}")
     running: list[tuple[str, subprocess.Popen]] = []
+
+    def stop_runs(signum, frame) -> None:  # each run checkpoints its batch and exits 143
+        queue.clear()
+        for _, process in running:
+            process.send_signal(signal.SIGTERM)
+
+    signal.signal(signal.SIGTERM, stop_runs)
     while queue or running:
         while len(running) < args.parallel:
             ready = [(n, o) for n, o in queue if n not in FORKS or finished(FORKS[n][0], table[FORKS[n][0]])]

@@ -1,9 +1,12 @@
 """The training app: runs that checkpoint, resume, refuse changed settings, and learn."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import pytest
@@ -118,6 +121,71 @@ def test_a_killed_run_has_a_recent_checkpoint_and_resumes_deterministically(tmp_
         assert result.returncode == 0, result.stderr[-3000:]
         copies.append(load_checkpoint(copy / "final.pt")["critic"])
     assert all(torch.equal(copies[0][key], copies[1][key]) for key in copies[0])
+
+
+@pytest.mark.slow
+def test_sigterm_stops_a_run_after_its_batch_with_a_checkpoint_that_resumes(tmp_path):
+    """No periodic checkpoint is due: the one left is the stop's own, at a batch boundary."""
+    run = tmp_path / "run"
+    overrides = [*ZHAO, "agent=categorical", "checkpoint.every_updates=1000000", "checkpoint.every_minutes=1000",
+                 "validation.every_frames=1000000"]
+    process = subprocess.Popen(
+        [sys.executable, "-m", "binpack.train", f"hydra.run.dir={run}", *TINY, *overrides,
+         "collector.total_frames=1000000"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    log, deadline = run / "train.log", time.monotonic() + 120
+    while not (log.exists() and "updates" in log.read_text()):
+        assert time.monotonic() < deadline and process.poll() is None, "the run never logged a batch"
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    assert process.wait(timeout=120) == 143, process.stderr.read()[-3000:]
+    assert "stopped by SIGTERM" in log.read_text()
+    frames = load_checkpoint(run / "checkpoint.pt")["progress"]["frames"]
+    assert frames > 0 and frames % (4 * 16) == 0, frames
+    assert not (run / "progress.json").exists(), "a stopped run is not finished"
+    resumed = train(run, *overrides, f"collector.total_frames={frames + 128}")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert json.loads((run / "progress.json").read_text())["frames"] >= frames + 128
+
+
+@pytest.mark.slow
+def test_train_all_passes_a_sigterm_on_to_its_runs(tmp_path):
+    run = tmp_path / "outputs" / "runs" / "tiny"
+    overrides = [*TINY, *ZHAO, "agent=categorical", "checkpoint.every_minutes=1000", "collector.total_frames=1000000"]
+    script = (f"import sys; sys.path.insert(0, {str(ROOT / 'experiments')!r}); import pathlib, train_all; "
+              f"train_all.ROOT = pathlib.Path({str(tmp_path)!r}); train_all.runs = lambda: {{'tiny': {overrides!r}}}; "
+              "sys.argv = ['train_all']; train_all.main()")
+    process = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    log, deadline = run / "train.log", time.monotonic() + 120
+    while not (log.exists() and "updates" in log.read_text()):
+        assert time.monotonic() < deadline and process.poll() is None, "the run never logged a batch"
+        time.sleep(0.2)
+    process.send_signal(signal.SIGTERM)
+    output, _ = process.communicate(timeout=120)
+    assert process.returncode == 0 and "finished tiny (exit 143)" in output, output[-3000:]
+    assert load_checkpoint(run / "checkpoint.pt")["progress"]["frames"] > 0
+
+
+def test_stop_on_sigterm_sets_its_event_once_then_restores_the_previous_handler():
+    from binpack.train import stop_on_sigterm
+
+    received = []
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: received.append(signum))
+    try:
+        with stop_on_sigterm() as stop:
+            assert not stop.is_set()
+            os.kill(os.getpid(), signal.SIGTERM)
+            assert stop.wait(5) and received == []
+            os.kill(os.getpid(), signal.SIGTERM)  # the second goes to the handler that was there before
+            deadline = time.monotonic() + 5
+            while not received and time.monotonic() < deadline:
+                time.sleep(0.01)
+            assert received == [signal.SIGTERM]
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(0.05)
+        assert received == [signal.SIGTERM] * 2
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def test_unknown_config_key_fails_clearly(tmp_path):
@@ -308,6 +376,30 @@ def test_async_collection_yields_one_workers_batches_and_follows_the_learners_we
     finally:
         collector.shutdown()
         torch.set_num_threads(threads)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("collection", [["collector.workers=2"], ["collector.sync=false"]])
+def test_collection_in_worker_processes_samples_reproducibly(collection):
+    """Each worker seeds the torch RNG the policy samples with: the same seeds, the same actions."""
+    from hydra import compose, initialize_config_dir
+
+    from binpack.factory import make_agent, make_collector, make_env
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose(config_name="train", overrides=["agent=categorical", *TINY, *collection])
+    torch.manual_seed(0)
+    actor, _ = make_agent(cfg, make_env(cfg, batch_size=1))
+    threads, batches = torch.get_num_threads(), []
+    for _ in range(2):
+        collector = make_collector(cfg, actor, env_seed=3, total_frames=-1)
+        try:
+            batches.append(next(iter(collector)))
+        finally:
+            collector.shutdown()
+            torch.set_num_threads(threads)
+    assert torch.equal(batches[0]["height_map"], batches[1]["height_map"])
+    assert torch.equal(batches[0]["action"], batches[1]["action"])
 
 
 @pytest.mark.slow
