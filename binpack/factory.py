@@ -22,6 +22,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import signal
+import socket
+import threading
 from pathlib import Path
 
 import torch
@@ -237,12 +240,16 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
 
     collector_cfg = cfg.collector
     envs, workers = collector_cfg.envs, collector_cfg.workers
-    learner_pid = os.getpid()
+    learner = (socket.gethostname(), os.getpid())
 
     def env_factory(offset: int):
         def create():
-            if os.getpid() != learner_pid:  # a worker process: a seeded stream for the policy's sampling
-                torch.manual_seed(env_seed + offset)
+            if (socket.gethostname(), os.getpid()) != learner:  # in a worker (EnvCreator also builds one here)
+                torch.manual_seed(env_seed + offset)  # the policy's sampling: a seeded stream per worker
+                if collector_cfg.backend == "local" and threading.current_thread() is threading.main_thread():
+                    # a SIGTERM to the process group is the learner's to act on (binpack.train stops
+                    # after its batch, then shuts the workers down)
+                    signal.signal(signal.SIGTERM, signal.SIG_IGN)
             return make_collection_env(cfg, envs, seed=env_seed + offset)
 
         return EnvCreator(create)

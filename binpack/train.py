@@ -8,7 +8,7 @@ generated sequences through the evaluation harness' code, and writing ``checkpoi
 (best validation), ``final.pt`` and ``progress.json``. Run the same command again to resume
 from ``checkpoint.pt`` (a run killed after its last frame resumes into its final validation).
 SIGTERM (``kill``, a scheduler's pre-emption) stops a run after its current batch, with a
-checkpoint of that batch, and exits 143; a second SIGTERM ends it at once.
+checkpoint of that batch, and exits 143; a further SIGTERM goes to the handler in place before.
 ``loss=ppo`` trains on-policy with TorchRL's ``ClipPPOLoss`` and ``GAE`` instead. Sweeps:
 ``python -m binpack.train -m agent.diffusion.steps=5,10,100``.
 
@@ -175,20 +175,21 @@ class PPOLearner:
 
 @contextlib.contextmanager
 def stop_on_sigterm():
-    """Yields an event that SIGTERM sets (the training loop checks it after each batch); while
-    it is set, a second SIGTERM gets the handler that was there before (by default: exit now).
-    Signal handlers belong to the main thread: elsewhere the event is never set."""
+    """Yields an event that SIGTERM sets (the training loop checks it after each batch); once
+    it is set, a further SIGTERM goes to the handler that was there before (by default: exit
+    now). Signal handlers belong to the main thread: elsewhere the event is never set."""
     requested = threading.Event()
     if threading.current_thread() is not threading.main_thread():
         yield requested
         return
+    previous = signal.getsignal(signal.SIGTERM)
+    previous = signal.SIG_DFL if previous is None else previous  # None: a handler not set from Python
 
-    def request_stop(signum, frame) -> None:
+    def request_stop(signum, frame) -> None:  # no logging here: the main thread may be mid-write
         requested.set()
         signal.signal(signal.SIGTERM, previous)
-        log.warning("SIGTERM: stopping after this batch (a second SIGTERM stops at once)")
 
-    previous = signal.signal(signal.SIGTERM, request_stop)
+    signal.signal(signal.SIGTERM, request_stop)
     try:
         yield requested
     finally:
@@ -262,12 +263,10 @@ def train(cfg, run_dir: Path) -> dict:
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final
-        with stop_on_sigterm() as stop:
-            collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
-                              remaining, stop)
-        if stop.is_set():
-            log.warning("stopped by SIGTERM at %d frames, checkpoint.pt saved: run the same command to resume",
-                        progress["frames"])
+        if collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
+                             remaining) == "stopped":
+            log.warning("stopped by SIGTERM at %d frames, checkpoint.pt saved: resume with the same overrides "
+                        "and hydra.run.dir=%s", progress["frames"], run_dir)
             raise SystemExit(128 + signal.SIGTERM)
     return finish(cfg, run_dir, actor, progress, save)
 
@@ -281,7 +280,9 @@ def payload_weights(payload: dict, actor, critic, loss, optimizers) -> None:
 
 
 def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
-                      remaining, stop: threading.Event) -> None:
+                      remaining) -> str:
+    """Collect and learn until ``remaining`` frames are collected ("done") or a SIGTERM asks
+    the loop to stop after its batch ("stopped"); checkpoints either way."""
     from tqdm.auto import tqdm
 
     learner = (SACLearner(cfg, loss, target_updater, optimizers, probe) if cfg.loss.name == "sac"
@@ -295,52 +296,57 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
     metrics: dict[str, float] = {}
     bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True,
                disable=not cfg.progress_bar)
-    try:
-        for step, batch in enumerate(collector):
-            lr_factor = anneal_learning_rates(cfg, optimizers, progress["frames"])  # frames before this batch
-            frames = batch.numel()
-            progress["frames"] += frames
-            bar.update(frames)
-            ended = batch["next", "done"].reshape(-1)
-            if ended.any():
-                recent = (recent + batch["next", "utilization"].reshape(-1)[ended].tolist())[-500:]
-                progress["episodes"] += int(ended.sum())
-            metrics = learner.learn(batch, progress) or metrics
-            collector.update_policy_weights_()
-            elapsed = time.perf_counter() - started
-            if step % cfg.logger.log_every == 0:
-                values = {**metrics, "train_utilization": sum(recent) / len(recent) if recent else 0.0,
-                          "episodes": progress["episodes"], "updates": progress["updates"], "lr_factor": lr_factor,
-                          "frames_per_s": progress["frames"] / elapsed, "sampled_per_s": progress["sampled"] / elapsed}
-                for logger in loggers:
-                    for key, value in values.items():
-                        logger.log_scalar(key, value, step=progress["frames"])
-                log.info("frames %d  updates %d  train utilisation %.3f  %.0f frames/s", progress["frames"],
-                         progress["updates"], values["train_utilization"], values["frames_per_s"])
-            if progress["frames"] >= next_validation:
-                score = validate(actor, cfg)
-                next_validation += every
-                for logger in loggers:
-                    logger.log_scalar("validation_utilization", score, step=progress["frames"])
-                if score > progress["best_validation"]:
-                    progress["best_validation"] = score
-                    save(run_dir / "best.pt")
-                    # the checkpoint records the new best too: a resume must not let a worse
-                    # validation overwrite best.pt
+    # installed after the collector is built: ray.init (collector.backend=ray) sets its own handler
+    with stop_on_sigterm() as stop:
+        try:
+            for step, batch in enumerate(collector):
+                lr_factor = anneal_learning_rates(cfg, optimizers, progress["frames"])  # frames before this batch
+                frames = batch.numel()
+                progress["frames"] += frames
+                bar.update(frames)
+                ended = batch["next", "done"].reshape(-1)
+                if ended.any():
+                    recent = (recent + batch["next", "utilization"].reshape(-1)[ended].tolist())[-500:]
+                    progress["episodes"] += int(ended.sum())
+                metrics = learner.learn(batch, progress) or metrics
+                collector.update_policy_weights_()
+                elapsed = time.perf_counter() - started
+                if step % cfg.logger.log_every == 0:
+                    values = {**metrics, "train_utilization": sum(recent) / len(recent) if recent else 0.0,
+                              "episodes": progress["episodes"], "updates": progress["updates"], "lr_factor": lr_factor,
+                              "frames_per_s": progress["frames"] / elapsed,
+                              "sampled_per_s": progress["sampled"] / elapsed}
+                    for logger in loggers:
+                        for key, value in values.items():
+                            logger.log_scalar(key, value, step=progress["frames"])
+                    log.info("frames %d  updates %d  train utilisation %.3f  %.0f frames/s", progress["frames"],
+                             progress["updates"], values["train_utilization"], values["frames_per_s"])
+                if progress["frames"] >= next_validation:
+                    score = validate(actor, cfg)
+                    next_validation += every
+                    for logger in loggers:
+                        logger.log_scalar("validation_utilization", score, step=progress["frames"])
+                    if score > progress["best_validation"]:
+                        progress["best_validation"] = score
+                        save(run_dir / "best.pt")
+                        # the checkpoint records the new best too: a resume must not let a worse
+                        # validation overwrite best.pt
+                        save(run_dir / "checkpoint.pt")
+                        last_checkpoint = (progress["updates"], time.perf_counter())
+                    log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
+                             progress["best_validation"])
+                updates_since = progress["updates"] - last_checkpoint[0]
+                minutes_since = (time.perf_counter() - last_checkpoint[1]) / 60
+                if updates_since >= cfg.checkpoint.every_updates or minutes_since >= cfg.checkpoint.every_minutes:
                     save(run_dir / "checkpoint.pt")
                     last_checkpoint = (progress["updates"], time.perf_counter())
-                log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
-                         progress["best_validation"])
-            updates_since, time_since = progress["updates"] - last_checkpoint[0], time.perf_counter() - last_checkpoint[1]
-            if updates_since >= cfg.checkpoint.every_updates or time_since >= 60 * cfg.checkpoint.every_minutes:
-                save(run_dir / "checkpoint.pt")
-                last_checkpoint = (progress["updates"], time.perf_counter())
-            if stop.is_set():
-                break
-    finally:
-        bar.close()
-        collector.shutdown()
-        save(run_dir / "checkpoint.pt")
+                if stop.is_set():
+                    break
+        finally:
+            bar.close()
+            collector.shutdown()
+            save(run_dir / "checkpoint.pt")
+    return "stopped" if stop.is_set() else "done"
 
 
 def finish(cfg, run_dir: Path, actor, progress: dict, save) -> dict:

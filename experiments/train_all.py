@@ -17,6 +17,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -149,15 +150,13 @@ def main() -> None:
         if parent and not finished(parent, table[parent]) and parent not in [n for n, _ in queue]:
             raise SystemExit(f"train_all: {name} goes on from {parent}, which is not finished; add --only {parent}")
     running: list[tuple[str, subprocess.Popen]] = []
-
-    def stop_runs(signum, frame) -> None:  # each run checkpoints its batch and exits 143
-        queue.clear()
-        for _, process in running:
-            process.send_signal(signal.SIGTERM)
-
-    signal.signal(signal.SIGTERM, stop_runs)
-    while queue or running:
-        while len(running) < args.parallel:
+    stop = threading.Event()  # set by SIGTERM (or SIGINT, unless ignored): no new runs, the running ones stopped
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        if signal.getsignal(signum) is not signal.SIG_IGN:
+            signal.signal(signum, lambda *_: stop.set())
+    stopped: set[str] = set()
+    while (queue and not stop.is_set()) or running:
+        while len(running) < args.parallel and not stop.is_set():
             ready = [(n, o) for n, o in queue if n not in FORKS or finished(FORKS[n][0], table[FORKS[n][0]])]
             if not ready:
                 break
@@ -168,16 +167,27 @@ def main() -> None:
             (ROOT / "outputs" / "runs").mkdir(parents=True, exist_ok=True)
             log = open(ROOT / "outputs" / "runs" / f"{name}.log", "a")
             env = {"OMP_NUM_THREADS": "1", "PATH": "/usr/bin:/bin"}
+            # its own session: a signal to this process group reaches the runs only through here
             running.append((name, subprocess.Popen(command(name, overrides), cwd=ROOT, stdout=log, stderr=log,
-                                                   env={**os.environ, **env})))
+                                                   env={**os.environ, **env}, start_new_session=True)))
             print(f"started {name}", flush=True)
-        if queue and not running:
+        if queue and not running and not stop.is_set():
             raise SystemExit(f"train_all: {', '.join(n for n, _ in queue)} wait for parents that did not finish")
-        time.sleep(10)
+        if stop.is_set():  # each run checkpoints its batch and exits 143
+            for name, process in running:
+                if name not in stopped:
+                    process.send_signal(signal.SIGTERM)
+                    stopped.add(name)
+            time.sleep(1)
+        else:
+            stop.wait(10)
         for name, process in list(running):
             if process.poll() is not None:
                 running.remove((name, process))
                 print(f"finished {name} (exit {process.returncode})", flush=True)
+    if stop.is_set():
+        print("train_all: stopped; rerun the same command to resume", flush=True)
+        raise SystemExit(128 + signal.SIGTERM)
 
 
 if __name__ == "__main__":

@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -123,47 +124,51 @@ def test_a_killed_run_has_a_recent_checkpoint_and_resumes_deterministically(tmp_
     assert all(torch.equal(copies[0][key], copies[1][key]) for key in copies[0])
 
 
-@pytest.mark.slow
-def test_sigterm_stops_a_run_after_its_batch_with_a_checkpoint_that_resumes(tmp_path):
-    """No periodic checkpoint is due: the one left is the stop's own, at a batch boundary."""
-    run = tmp_path / "run"
-    overrides = [*ZHAO, "agent=categorical", "checkpoint.every_updates=1000000", "checkpoint.every_minutes=1000",
-                 "validation.every_frames=1000000"]
-    process = subprocess.Popen(
-        [sys.executable, "-m", "binpack.train", f"hydra.run.dir={run}", *TINY, *overrides,
-         "collector.total_frames=1000000"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    log, deadline = run / "train.log", time.monotonic() + 120
-    while not (log.exists() and "updates" in log.read_text()):
+def wait_for_a_logged_batch(log: Path, process: subprocess.Popen, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not (log.exists() and re.search(r"frames \d+  updates", log.read_text())):
         assert time.monotonic() < deadline and process.poll() is None, "the run never logged a batch"
         time.sleep(0.2)
-    process.send_signal(signal.SIGTERM)
-    assert process.wait(timeout=120) == 143, process.stderr.read()[-3000:]
-    assert "stopped by SIGTERM" in log.read_text()
-    frames = load_checkpoint(run / "checkpoint.pt")["progress"]["frames"]
-    assert frames > 0 and frames % (4 * 16) == 0, frames
-    assert not (run / "progress.json").exists(), "a stopped run is not finished"
-    resumed = train(run, *overrides, f"collector.total_frames={frames + 128}")
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert json.loads((run / "progress.json").read_text())["frames"] >= frames + 128
 
 
 @pytest.mark.slow
-def test_train_all_passes_a_sigterm_on_to_its_runs(tmp_path):
+def test_sigterm_to_the_process_group_stops_a_run_after_its_batch_with_a_checkpoint_that_resumes(tmp_path):
+    """The group's SIGTERM reaches the learner and its two collection workers, which leave it to
+    the learner. No periodic checkpoint is due: the one left is the stop's own, of its batch."""
+    run = tmp_path / "run"
+    overrides = [*ZHAO, "agent=categorical", "collector.workers=2", "checkpoint.every_updates=1000000",
+                 "checkpoint.every_minutes=1000", "validation.every_frames=1000000"]
+    with open(tmp_path / "stderr", "w") as stderr:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "binpack.train", f"hydra.run.dir={run}", *TINY, *overrides,
+             "collector.total_frames=1000000"], cwd=ROOT, stdout=subprocess.DEVNULL, stderr=stderr,
+            start_new_session=True)
+        wait_for_a_logged_batch(run / "train.log", process)
+        os.killpg(process.pid, signal.SIGTERM)
+        assert process.wait(timeout=120) == 143, (tmp_path / "stderr").read_text()[-3000:]
+    stopped_at = re.search(r"stopped by SIGTERM at (\d+) frames", (run / "train.log").read_text())
+    frames = load_checkpoint(run / "checkpoint.pt")["progress"]["frames"]
+    assert stopped_at and int(stopped_at.group(1)) == frames > 0
+    assert not (run / "progress.json").exists(), "a stopped run is not finished"
+    resumed = train(run, *overrides, f"collector.total_frames={frames + 256}")
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert json.loads((run / "progress.json").read_text())["frames"] >= frames + 256
+
+
+@pytest.mark.slow
+def test_train_all_passes_a_sigterm_on_to_its_runs_and_exits_143(tmp_path):
     run = tmp_path / "outputs" / "runs" / "tiny"
     overrides = [*TINY, *ZHAO, "agent=categorical", "checkpoint.every_minutes=1000", "collector.total_frames=1000000"]
     script = (f"import sys; sys.path.insert(0, {str(ROOT / 'experiments')!r}); import pathlib, train_all; "
               f"train_all.ROOT = pathlib.Path({str(tmp_path)!r}); train_all.runs = lambda: {{'tiny': {overrides!r}}}; "
               "sys.argv = ['train_all']; train_all.main()")
     process = subprocess.Popen([sys.executable, "-c", script], cwd=ROOT, stdout=subprocess.PIPE,
-                               stderr=subprocess.STDOUT, text=True)
-    log, deadline = run / "train.log", time.monotonic() + 120
-    while not (log.exists() and "updates" in log.read_text()):
-        assert time.monotonic() < deadline and process.poll() is None, "the run never logged a batch"
-        time.sleep(0.2)
-    process.send_signal(signal.SIGTERM)
+                               stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    wait_for_a_logged_batch(run / "train.log", process)
+    os.killpg(process.pid, signal.SIGTERM)  # the runs have sessions of their own: only train_all gets it
     output, _ = process.communicate(timeout=120)
-    assert process.returncode == 0 and "finished tiny (exit 143)" in output, output[-3000:]
-    assert load_checkpoint(run / "checkpoint.pt")["progress"]["frames"] > 0
+    assert process.returncode == 143 and "finished tiny (exit 143)" in output, output[-3000:]
+    assert "stopped by SIGTERM" in (run / "train.log").read_text()
 
 
 def test_stop_on_sigterm_sets_its_event_once_then_restores_the_previous_handler():
@@ -393,6 +398,7 @@ def test_collection_in_worker_processes_samples_reproducibly(collection):
     threads, batches = torch.get_num_threads(), []
     for _ in range(2):
         collector = make_collector(cfg, actor, env_seed=3, total_frames=-1)
+        assert torch.initial_seed() == 0, "the seeding is the workers', not the learner's (EnvCreator builds one here)"
         try:
             batches.append(next(iter(collector)))
         finally:
