@@ -122,6 +122,9 @@ ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:
               "tab:red", ":"),
              ("2 or., diffusion PPO", "zhao2-{d}-ppo-diffusion", "tab:olive", "--"),
              ("2 or., diffusion PPO, rates restarted at 1.4M", "zhao2-{d}-ppo-diffusion-restart", "tab:red", "--"),
+             ("1 or., diffusion PPO, fresh, lr annealed from 400k, bf16", "zhao-{d}-ppo-diffusion-schedule",
+              "tab:purple", ":"),
+             ("2 or., diffusion PPO, networks twice as wide", "zhao2-{d}-ppo-diffusion-wide", "tab:purple", "--"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 

@@ -142,12 +142,16 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
     "zhao-cut2": "CUT-2, SAC",
     "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5)",
     "zhao-cut2-ppo-diffusion-anneal": "CUT-2, the same continued from 2.0M frames, learning rates annealed to 0 at 2.6M (shipped)",
+    "zhao-cut2-ppo-diffusion-schedule": "CUT-2, a fresh PPO diffusion run, learning rates annealed from 400k frames to 0 "
+                                        "at 2.8M, the learner in bfloat16",
     "zhao2-rs": "2 orientations, RS, SAC",
     "zhao2-rs-ppo-diffusion": "2 orientations, RS, PPO with the diffusion actor (learning rates annealed from 1.0M)",
     "zhao2-rs-ppo-diffusion-restart": "2 orientations, RS, the same continued from 1.4M frames, the rates restarted "
                                       "and annealed to 0 at 2.2M",
     "zhao2-cut1": "2 orientations, CUT-1, SAC",
     "zhao2-cut1-ppo-diffusion": "2 orientations, CUT-1, PPO with the diffusion actor (learning rates annealed from 1.58M)",
+    "zhao2-cut1-ppo-diffusion-wide": "2 orientations, CUT-1, the same with networks twice as wide (learning rates "
+                                     "annealed from 0.8M to 0 at 1.2M)",
     "zhao2-cut2": "2 orientations, CUT-2, SAC",
     "zhao2-cut2-ppo-diffusion": "2 orientations, CUT-2, PPO with the diffusion actor (learning rates annealed from 1.0M)",
 }
