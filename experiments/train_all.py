@@ -5,7 +5,8 @@ rerunning resumes unfinished runs from their ``checkpoint.pt`` and skips finishe
 
     python experiments/train_all.py [--only paper-rs zhao-cut1 ...] [--parallel 2]
 
-SIGTERM stops the runs after their current batch, each with a checkpoint (rerun to resume).
+SIGTERM (or SIGINT) stops the runs after their current batch, each with a checkpoint, and exits
+143 (rerun to resume).
 """
 
 from __future__ import annotations
@@ -98,8 +99,8 @@ def runs() -> dict[str, list[str]]:
                                               "agent.embedding=256", "agent.hidden=64", "agent.critic_hidden=128",
                                               "optim.anneal_from_frames=800000"]
     # the Zhao CUT-2 gap with a fresh run: the rates annealed from 400,000 frames on instead of after
-    # a plateau at constant rates (zhao-cut2-ppo-diffusion-anneal), the learner in bfloat16 (about 540
-    # frames/s on one thread: 2.8M frames in about 90 minutes)
+    # a plateau at constant rates (zhao-cut2-ppo-diffusion-anneal), the learner in bfloat16 (459
+    # frames/s on one thread: 2.8M frames in 102 minutes)
     table["zhao-cut2-ppo-diffusion-schedule"] = [*table["zhao-cut2-ppo-diffusion"], "optim.anneal_from_frames=400000",
                                                  "precision=bfloat16"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
