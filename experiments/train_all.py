@@ -40,7 +40,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000,
           "zhao-cut2-ppo-diffusion-anneal": 2_600_000, "zhao2-rs-ppo-diffusion-restart": 2_200_000,
           "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000,
-          "zhao-cut2-ppo-diffusion-schedule": 2_800_000}
+          "zhao-cut2-ppo-diffusion-schedule": 2_800_000, "zhao-cut2-ppo-diffusion-anneal-seed1": 2_600_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -103,6 +103,10 @@ def runs() -> dict[str, list[str]]:
     # frames/s on one thread: 2.8M frames in 102 minutes)
     table["zhao-cut2-ppo-diffusion-schedule"] = [*table["zhao-cut2-ppo-diffusion"], "optim.anneal_from_frames=400000",
                                                  "precision=bfloat16"]
+    # the shipped CUT-2 recipe (constant rates to 2.0M frames, annealed to 0 at 2.6M) in one run with
+    # another seed: is its 0.9-point gap noise?
+    table["zhao-cut2-ppo-diffusion-anneal-seed1"] = [*table["zhao-cut2-ppo-diffusion"], "seed=1",
+                                                     "optim.anneal_from_frames=2000000"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():
