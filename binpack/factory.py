@@ -240,11 +240,11 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
 
     collector_cfg = cfg.collector
     envs, workers = collector_cfg.envs, collector_cfg.workers
-    learner = (socket.gethostname(), os.getpid())
+    learner_process = (socket.gethostname(), os.getpid())
 
     def env_factory(offset: int):
         def create():
-            if (socket.gethostname(), os.getpid()) != learner:  # in a worker (EnvCreator also builds one here)
+            if (socket.gethostname(), os.getpid()) != learner_process:  # in a worker (EnvCreator also builds one here)
                 torch.manual_seed(env_seed + offset)  # the policy's sampling: a seeded stream per worker
                 if collector_cfg.backend == "local" and threading.current_thread() is threading.main_thread():
                     # a SIGTERM to the process group is the learner's to act on (binpack.train stops
