@@ -232,16 +232,20 @@ def train(cfg, run_dir: Path) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     probe = make_env(cfg, batch_size=1)
     actor, critic = make_agent(cfg, probe)
+    checkpoint_path = run_dir / "checkpoint.pt"
+    agent = agent_config(cfg)
+    resuming = cfg.resume and checkpoint_path.exists()
+    if cfg.init_from and not resuming:  # before the loss is built: SAC's target critics copy these weights
+        init_weights(cfg.init_from, actor, critic, agent)
+        log.info("actor and critic initialised from %s", cfg.init_from)
     actor.to(cfg.device)
     critic.to(cfg.device)
     loss, target_updater = make_loss(cfg, actor, critic)
     optimizers = make_optimizers(cfg, loss)
     progress = {"frames": 0, "updates": 0, "sampled": 0, "episodes": 0, "best_validation": -1.0, "wall_s": 0.0}
-    checkpoint_path = run_dir / "checkpoint.pt"
     env_config = run_config(cfg, probe)
-    agent = agent_config(cfg)
     full_config = OmegaConf.to_container(cfg, resolve=True)
-    if cfg.resume and checkpoint_path.exists():
+    if resuming:
         payload = load_checkpoint(checkpoint_path)
         check_resume(payload["env"], env_config, checkpoint_path)
         payload_weights(payload, actor, critic, loss, optimizers)
@@ -257,6 +261,11 @@ def train(cfg, run_dir: Path) -> dict:
         save_checkpoint(path, env_config=env_config, agent=agent, config=full_config, actor=actor, critic=critic,
                         loss=loss, optimizers=optimizers, progress=progress, rng=torch.get_rng_state())
 
+    if cfg.init_from and not resuming:  # the starting point competes for best.pt: fine-tuning may only lose
+        progress["best_validation"] = validate(actor, cfg)
+        save(run_dir / "best.pt")
+        log.info("frames 0: validation utilisation %.4f of the initial weights", progress["best_validation"])
+
     # a bad anneal_from_frames or precision fails here, not later
     anneal_learning_rates(cfg, optimizers, progress["frames"])
     learner_autocast(cfg)  # builds the context without entering it: the check alone
@@ -269,6 +278,25 @@ def train(cfg, run_dir: Path) -> dict:
                         "and hydra.run.dir=%s", progress["frames"], run_dir)
             raise SystemExit(128 + signal.SIGTERM)
     return finish(cfg, run_dir, actor, progress, save)
+
+
+def init_weights(path, actor, critic, agent: dict) -> None:
+    """Load the actor's and critic's weights of checkpoint ``path`` (``init_from``) into a new
+    run's networks; its optimisers, frames and RNG start fresh. The env may differ where the
+    networks do not depend on it (a 1-orientation agent fine-tuned with 2 orientations: the
+    candidate networks see placements, not orientations)."""
+    payload = load_checkpoint(path)
+    trained = payload.get("agent", {})
+    for key in ("name", "critic"):
+        if trained.get(key) != agent.get(key):
+            raise CheckpointError(f"{path}: init_from needs the same agent {key}: the checkpoint's is "
+                                  f"{trained.get(key)!r}, this run's {agent.get(key)!r}")
+    for name, module in (("actor", logits_module_of(actor)), ("critic", critic)):
+        try:
+            module.load_state_dict(payload[name])
+        except (RuntimeError, KeyError) as error:
+            problem = " ".join(str(error).split())[:300]
+            raise CheckpointError(f"{path}: its {name} weights do not fit this run's agent ({problem})") from None
 
 
 def payload_weights(payload: dict, actor, critic, loss, optimizers) -> None:

@@ -18,6 +18,7 @@ device: cpu                 # torch device of the networks, losses and replay st
 precision: float32          # the learner's arithmetic: float32 | bfloat16 (torch.autocast; output layers stay float32)
 progress_bar: true          # tqdm on the terminal (progress lines also go to train.log)
 resume: true                # continue from the run folder's checkpoint.pt when present
+init_from: null             # a checkpoint whose actor and critic weights start a new run (fine-tuning; not its optimisers or frames)
 validation:
   every_frames: 20000
   num_sequences: 100        # generated with the training generator at a held-out seed
