@@ -9,6 +9,8 @@ generated sequences through the evaluation harness' code, and writing ``checkpoi
 from ``checkpoint.pt`` (a run killed after its last frame resumes into its final validation).
 SIGTERM (``kill``, a scheduler's pre-emption) stops a run after its current batch, with a
 checkpoint of that batch, and exits 143; a further SIGTERM goes to the handler in place before.
+``init_from=<checkpoint.pt>`` starts a new run from another's actor and critic (fine-tuning;
+fresh optimisers), validated at frame 0 so the starting point competes for ``best.pt``.
 ``loss=ppo`` trains on-policy with TorchRL's ``ClipPPOLoss`` and ``GAE`` instead. Sweeps:
 ``python -m binpack.train -m agent.diffusion.steps=5,10,100``.
 
@@ -231,17 +233,11 @@ def train(cfg, run_dir: Path) -> dict:
     torch.set_num_threads(cfg.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     probe = make_env(cfg, batch_size=1)
-    actor, critic = make_agent(cfg, probe)
     checkpoint_path = run_dir / "checkpoint.pt"
-    agent = agent_config(cfg)
     resuming = cfg.resume and checkpoint_path.exists()
-    if cfg.init_from and not resuming:  # before the loss is built: SAC's target critics copy these weights
-        init_weights(cfg.init_from, actor, critic, agent)
-        log.info("actor and critic initialised from %s", cfg.init_from)
-    actor.to(cfg.device)
-    critic.to(cfg.device)
-    loss, target_updater = make_loss(cfg, actor, critic)
+    actor, critic, loss, target_updater = make_networks(cfg, probe, initialise=bool(cfg.init_from) and not resuming)
     optimizers = make_optimizers(cfg, loss)
+    agent = agent_config(cfg)
     progress = {"frames": 0, "updates": 0, "sampled": 0, "episodes": 0, "best_validation": -1.0, "wall_s": 0.0}
     env_config = run_config(cfg, probe)
     full_config = OmegaConf.to_container(cfg, resolve=True)
@@ -280,11 +276,26 @@ def train(cfg, run_dir: Path) -> dict:
     return finish(cfg, run_dir, actor, progress, save)
 
 
+def make_networks(cfg, probe, initialise: bool):
+    """Actor, critic, loss and target updater of ``cfg`` on the device; with ``initialise`` the
+    networks start from ``cfg.init_from``, before the loss is built (SAC's target critics are
+    copies of the critic made then)."""
+    actor, critic = make_agent(cfg, probe)
+    if initialise:
+        init_weights(cfg.init_from, actor, critic, agent_config(cfg))
+        log.info("actor and critic initialised from %s", cfg.init_from)
+    actor.to(cfg.device)
+    critic.to(cfg.device)
+    loss, target_updater = make_loss(cfg, actor, critic)
+    return actor, critic, loss, target_updater
+
+
 def init_weights(path, actor, critic, agent: dict) -> None:
     """Load the actor's and critic's weights of checkpoint ``path`` (``init_from``) into a new
     run's networks; its optimisers, frames and RNG start fresh. The env may differ where the
-    networks do not depend on it (a 1-orientation agent fine-tuned with 2 orientations: the
-    candidate networks see placements, not orientations)."""
+    networks do not depend on it: with ``action_mode=candidates`` a 1-orientation agent can be
+    fine-tuned with 2 orientations (its networks see placements, not orientations; grid actions
+    are one per orientation and cell, so there they do not fit)."""
     payload = load_checkpoint(path)
     trained = payload.get("agent", {})
     for key in ("name", "critic"):

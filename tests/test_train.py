@@ -27,6 +27,7 @@ TINY = [
 ]
 DIFFUSION = ["agent.diffusion.steps=10", "agent.diffusion.train_steps=2"]
 ZHAO = ["env=cut1", "env.orientations=2", "env.support=zhao"]
+CANDIDATES = ["env.action_mode=candidates", "env.num_candidates=16", "agent.planes=[]"]
 
 
 def experiment_script(name: str):
@@ -306,6 +307,7 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
     for name, cfg in configs.items():
         start = cfg.optim.anneal_from_frames
         assert start is None or 0 <= start < cfg.collector.total_frames, name
+        assert cfg.init_from is None or (ROOT / cfg.init_from).is_file(), name
     for name, (parent, _) in train_all.FORKS.items():  # a fork goes on in its parent's env, past its end
         assert configs[name].env == configs[parent].env, name
         assert configs[name].collector.total_frames > configs[parent].collector.total_frames, name
@@ -433,3 +435,90 @@ def test_a_fork_starts_as_a_copy_of_its_parents_checkpoints_and_logs(tmp_path, m
     (child / "checkpoint.pt").write_text("trained further")
     train_all.fork("child")
     assert (child / "checkpoint.pt").read_text() == "trained further"
+
+
+def tiny_config(*overrides):
+    from hydra import compose, initialize_config_dir
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        return compose(config_name="train", overrides=[*TINY, *overrides])
+
+
+def saved_tiny_agent(path: Path, *overrides, seed: int = 1):
+    """A tiny agent of ``overrides`` with random weights, saved as a checkpoint at ``path``."""
+    from binpack.checkpoint import save_checkpoint
+    from binpack.factory import agent_config, make_agent, make_env
+
+    cfg = tiny_config(*overrides)
+    torch.manual_seed(seed)
+    actor, critic = make_agent(cfg, make_env(cfg, batch_size=1))
+    save_checkpoint(path, env_config={}, agent=agent_config(cfg), config={}, actor=actor, critic=critic)
+    return actor, critic
+
+
+def test_init_from_loads_a_checkpoints_networks_before_the_sac_targets_copy_them(tmp_path):
+    """init_weights: a 1-orientation agent's actor and critic start a 2-orientation run (the
+    candidate networks see placements, not orientations), and SAC's target critics, copied when
+    the loss is built, start as the loaded critic."""
+    from tensordict import TensorDict
+
+    from binpack.factory import make_env
+    from binpack.modules import logits_module_of
+    from binpack.train import make_networks
+
+    source = tmp_path / "source.pt"
+    trained_actor, trained_critic = saved_tiny_agent(source, "env=cut1", "env.orientations=1", "env.support=zhao",
+                                                     *CANDIDATES)
+    cfg = tiny_config(*ZHAO, *CANDIDATES, f"init_from={source}")
+    torch.manual_seed(2)
+    fresh = make_networks(cfg, make_env(cfg, batch_size=1), initialise=False)[1]
+    assert not torch.equal(next(fresh.parameters()), next(trained_critic.parameters()))
+    actor, critic, loss, _ = make_networks(cfg, make_env(cfg, batch_size=1), initialise=True)
+    for loaded, trained in ((logits_module_of(actor), logits_module_of(trained_actor)), (critic, trained_critic)):
+        want = trained.state_dict()
+        assert all(torch.equal(value, want[name]) for name, value in loaded.state_dict().items())
+    assert (loss.target_qvalue_network_params.data == TensorDict.from_module(trained_critic).data).all()
+
+
+@pytest.mark.parametrize("other, problem", [
+    (["agent=categorical"], "same agent name: the checkpoint's is 'categorical'"),
+    (["loss=ppo"], "same agent critic: the checkpoint's is 'value'"),
+    (["agent.hidden=64", *CANDIDATES], "its actor weights do not fit this run's agent"),
+    (["env.orientations=1"], "its actor weights do not fit this run's agent"),  # grid actions: one per orientation
+])
+def test_init_from_refuses_a_checkpoint_whose_networks_differ(tmp_path, other, problem):
+    from binpack.checkpoint import CheckpointError
+    from binpack.factory import agent_config, make_agent, make_env
+    from binpack.train import init_weights
+
+    source = tmp_path / "source.pt"
+    saved_tiny_agent(source, *ZHAO, *other)
+    cfg = tiny_config(*ZHAO, *(CANDIDATES if CANDIDATES[0] in other else ()))
+    actor, critic = make_agent(cfg, make_env(cfg, batch_size=1))
+    with pytest.raises(CheckpointError, match=re.escape(problem)):
+        init_weights(source, actor, critic, agent_config(cfg))
+
+
+@pytest.mark.slow
+def test_a_run_started_from_another_checkpoint_validates_it_first_and_a_bad_one_exits_2(tmp_path):
+    """init_from on the command line: the initial weights are validated at frame 0 and saved as
+    best.pt (fine-tuning can only lose against them), a resume ignores init_from, and a missing or
+    unfitting checkpoint is a one-line error before anything is written."""
+    source = tmp_path / "source.pt"
+    saved_tiny_agent(source, "env=cut1", "env.orientations=1", "env.support=zhao", "agent=categorical", *CANDIDATES)
+    run = tmp_path / "run"
+    overrides = [*ZHAO, *CANDIDATES, "agent=categorical", f"init_from={source}"]
+    result = train(run, *overrides, "collector.total_frames=128")
+    assert result.returncode == 0, result.stderr[-3000:]
+    log = (run / "train.log").read_text()
+    assert f"initialised from {source}" in log
+    first = float(re.search(r"frames 0: validation utilisation ([0-9.]+) of the initial weights", log).group(1))
+    progress = json.loads((run / "progress.json").read_text())
+    assert progress["best_validation"] >= first - 1e-4
+    result = train(run, *overrides, "collector.total_frames=192")  # resumed: its own weights, not the source's
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert (run / "train.log").read_text().count("initialised from") == 1
+    for bad, problem in ((tmp_path / "missing.pt", "missing.pt"), (source, "the checkpoint's is 'categorical'")):
+        result = train(tmp_path / "bad", "env=cut1", *CANDIDATES, f"init_from={bad}", "collector.total_frames=128")
+        assert result.returncode == 2 and problem in result.stderr, result.stderr[-3000:]
+        assert not (tmp_path / "bad" / "checkpoint.pt").exists()
