@@ -257,11 +257,6 @@ def train(cfg, run_dir: Path) -> dict:
         save_checkpoint(path, env_config=env_config, agent=agent, config=full_config, actor=actor, critic=critic,
                         loss=loss, optimizers=optimizers, progress=progress, rng=torch.get_rng_state())
 
-    if cfg.init_from and not resuming:  # the starting point competes for best.pt: fine-tuning may only lose
-        progress["best_validation"] = validate(actor, cfg)
-        save(run_dir / "best.pt")
-        log.info("frames 0: validation utilisation %.4f of the initial weights", progress["best_validation"])
-
     # a bad anneal_from_frames or precision fails here, not later
     anneal_learning_rates(cfg, optimizers, progress["frames"])
     learner_autocast(cfg)  # builds the context without entering it: the check alone
@@ -336,6 +331,23 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
     bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True,
                disable=not cfg.progress_bar)
     # installed after the collector is built: ray.init (collector.backend=ray) sets its own handler
+    def validation_point() -> None:
+        nonlocal last_checkpoint
+        score = validate(actor, cfg)
+        for logger in loggers:
+            logger.log_scalar("validation_utilization", score, step=progress["frames"])
+        if score > progress["best_validation"]:
+            progress["best_validation"] = score
+            save(run_dir / "best.pt")
+            # the checkpoint records the new best too: a resume must not let a worse validation
+            # overwrite best.pt
+            save(run_dir / "checkpoint.pt")
+            last_checkpoint = (progress["updates"], time.perf_counter())
+        log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
+                 progress["best_validation"])
+
+    if cfg.init_from and progress["frames"] == 0:  # the starting point competes for best.pt
+        validation_point()
     with stop_on_sigterm() as stop:
         try:
             for step, batch in enumerate(collector):
@@ -361,19 +373,8 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
                     log.info("frames %d  updates %d  train utilisation %.3f  %.0f frames/s", progress["frames"],
                              progress["updates"], values["train_utilization"], values["frames_per_s"])
                 if progress["frames"] >= next_validation:
-                    score = validate(actor, cfg)
+                    validation_point()
                     next_validation += every
-                    for logger in loggers:
-                        logger.log_scalar("validation_utilization", score, step=progress["frames"])
-                    if score > progress["best_validation"]:
-                        progress["best_validation"] = score
-                        save(run_dir / "best.pt")
-                        # the checkpoint records the new best too: a resume must not let a worse
-                        # validation overwrite best.pt
-                        save(run_dir / "checkpoint.pt")
-                        last_checkpoint = (progress["updates"], time.perf_counter())
-                    log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
-                             progress["best_validation"])
                 updates_since = progress["updates"] - last_checkpoint[0]
                 minutes_since = (time.perf_counter() - last_checkpoint[1]) / 60
                 if updates_since >= cfg.checkpoint.every_updates or minutes_since >= cfg.checkpoint.every_minutes:

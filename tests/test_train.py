@@ -512,9 +512,11 @@ def test_a_run_started_from_another_checkpoint_validates_it_first_and_a_bad_one_
     assert result.returncode == 0, result.stderr[-3000:]
     log = (run / "train.log").read_text()
     assert f"initialised from {source}" in log
-    first = float(re.search(r"frames 0: validation utilisation ([0-9.]+) of the initial weights", log).group(1))
+    first = float(re.search(r"frames 0: validation utilisation ([0-9.]+)", log).group(1))
     progress = json.loads((run / "progress.json").read_text())
     assert progress["best_validation"] >= first - 1e-4
+    with open(run / "logs" / "csv" / "scalars" / "validation_utilization.csv") as rows:
+        assert rows.readline().split(",")[0] == "0"  # the curve starts at the initial weights
     result = train(run, *overrides, "collector.total_frames=192")  # resumed: its own weights, not the source's
     assert result.returncode == 0, result.stderr[-3000:]
     assert (run / "train.log").read_text().count("initialised from") == 1
