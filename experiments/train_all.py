@@ -41,7 +41,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion-anneal": 2_600_000, "zhao2-rs-ppo-diffusion-restart": 2_200_000,
           "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000,
           "zhao-cut2-ppo-diffusion-schedule": 2_800_000, "zhao-cut2-ppo-diffusion-anneal-seed1": 2_600_000,
-          "zhao2-cut1-ppo-diffusion-transfer": 800_000, "zhao2-cut2-ppo-diffusion-transfer": 600_000}
+          "zhao2-cut1-ppo-diffusion-transfer": 800_000, "zhao2-cut2-ppo-diffusion-transfer": 600_000,
+          "zhao2-rs-ppo-diffusion-transfer": 500_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -109,12 +110,13 @@ def runs() -> dict[str, list[str]]:
     table["zhao-cut2-ppo-diffusion-anneal-seed1"] = [*table["zhao-cut2-ppo-diffusion"], "seed=1",
                                                      "optim.anneal_from_frames=2000000"]
     # 2 orientations fine-tuned from the shipped 1-orientation PPO agents (init_from: their actor
-    # and critic, fresh optimisers), the rates annealed to 0 over the whole run: the 1-orientation
-    # agents validate at 73.8 / 70.6 % with 2 orientations before any of it
-    for dataset in ("cut1", "cut2"):
+    # and critic, fresh optimisers), the rates annealed to 0 over the whole run: before any of it
+    # they validate at 73.8 / 70.6 % with 2 orientations on CUT-1 / CUT-2, and the CUT-2 agent at
+    # 59.0 % on RS (there is no 1-orientation PPO agent of RS)
+    for dataset, source in (("cut1", "zhao-cut1"), ("cut2", "zhao-cut2"), ("rs", "zhao-cut2")):
         table[f"zhao2-{dataset}-ppo-diffusion-transfer"] = [
             "+experiment=scale_ppo_diffusion", "agent=diffusion", f"env={dataset}", *SETTINGS["zhao2"],
-            f"init_from=checkpoints/zhao-{dataset}.pt", "optim.anneal_from_frames=0"]
+            f"init_from=checkpoints/{source}.pt", "optim.anneal_from_frames=0"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():
