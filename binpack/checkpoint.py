@@ -117,6 +117,8 @@ def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
             raise CheckpointError(f"{path}: built for {key}={want}, but the env has {key}={current[key]}")
 
 
+# the diffusion block's options that change how a trained chain acts, not its networks
+ACTING_OPTIONS = ("sampler", "sample_steps", "eta", "guidance_scale", "best_of")
 SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed")  # next_candidates: Q critics only
 
 
@@ -159,7 +161,7 @@ def _trained_agent(path, env, overrides: dict):
         if agent.get("name") != "diffusion":
             raise CheckpointError(f"{path}: options {sorted(overrides)} apply to diffusion agents only")
         # the chain used to act; the schedule's T (``steps``) is the trained networks' own
-        unknown = set(overrides) - {"sampler", "sample_steps", "eta", "guidance_scale", "best_of"}
+        unknown = set(overrides) - set(ACTING_OPTIONS)
         if unknown:
             raise CheckpointError(f"unknown policy options {sorted(unknown)}")
         agent["diffusion"] = {**agent.get("diffusion", {}), **overrides}

@@ -43,7 +43,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from binpack.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, save_checkpoint
 from binpack.config import RESUME_KEYS, env_kwargs
 from binpack.evaluate import exit_on_bad_input
 from binpack.rollout import run_episodes
@@ -235,10 +235,13 @@ def train(cfg, run_dir: Path) -> dict:
     probe = make_env(cfg, batch_size=1)
     checkpoint_path = run_dir / "checkpoint.pt"
     resuming = cfg.resume and checkpoint_path.exists()
-    actor, critic, loss, target_updater = make_networks(cfg, probe, initialise=bool(cfg.init_from) and not resuming)
+    actor, critic, loss, target_updater, source = make_networks(cfg, probe,
+                                                                initialise=bool(cfg.init_from) and not resuming)
     optimizers = make_optimizers(cfg, loss)
     agent = agent_config(cfg)
     progress = {"frames": 0, "updates": 0, "sampled": 0, "episodes": 0, "best_validation": -1.0, "wall_s": 0.0}
+    if source is not None:
+        progress["init_from"] = source
     env_config = run_config(cfg, probe)
     full_config = OmegaConf.to_container(cfg, resolve=True)
     if resuming:
@@ -272,37 +275,63 @@ def train(cfg, run_dir: Path) -> dict:
 
 
 def make_networks(cfg, probe, initialise: bool):
-    """Actor, critic, loss and target updater of ``cfg`` on the device; with ``initialise`` the
-    networks start from ``cfg.init_from``, before the loss is built (SAC's target critics are
-    copies of the critic made then)."""
+    """Actor, critic, loss, target updater of ``cfg`` on the device, and where the networks
+    started: with ``initialise`` from ``cfg.init_from`` (``{"checkpoint", "frames"}``), loaded
+    before the loss is built (SAC's target critics are copies of the critic made then), else None."""
     actor, critic = make_agent(cfg, probe)
+    source = None
     if initialise:
-        init_weights(cfg.init_from, actor, critic, agent_config(cfg))
-        log.info("actor and critic initialised from %s", cfg.init_from)
+        source = init_weights(cfg.init_from, actor, critic, agent_config(cfg), run_config(cfg, probe))
+        log.info("actor and critic initialised from %s (%s frames)", cfg.init_from, source["frames"])
     actor.to(cfg.device)
     critic.to(cfg.device)
     loss, target_updater = make_loss(cfg, actor, critic)
-    return actor, critic, loss, target_updater
+    return actor, critic, loss, target_updater, source
 
 
-def init_weights(path, actor, critic, agent: dict) -> None:
+def differences(want: dict, have: dict, prefix: str) -> list[str]:
+    """``prefix.key (want vs have)`` for every nested key where two config dicts differ."""
+    found = []
+    for key in sorted(set(want) | set(have), key=str):
+        a, b = want.get(key), have.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            found += differences(a, b, f"{prefix}.{key}")
+        elif a != b:
+            found.append(f"{prefix}.{key} ({a!r} vs {b!r})")
+    return found
+
+
+def init_weights(path, actor, critic, agent: dict, env_config: dict) -> dict:
     """Load the actor's and critic's weights of checkpoint ``path`` (``init_from``) into a new
-    run's networks; its optimisers, frames and RNG start fresh. The env may differ where the
-    networks do not depend on it: with ``action_mode=candidates`` a 1-orientation agent can be
-    fine-tuned with 2 orientations (its networks see placements, not orientations; grid actions
-    are one per orientation and cell, so there they do not fit)."""
-    payload = load_checkpoint(path)
-    trained = payload.get("agent", {})
-    for key in ("name", "critic"):
-        if trained.get(key) != agent.get(key):
-            raise CheckpointError(f"{path}: init_from needs the same agent {key}: the checkpoint's is "
-                                  f"{trained.get(key)!r}, this run's {agent.get(key)!r}")
+    run's networks (its optimisers, frames and RNG start fresh); returns ``{"checkpoint",
+    "frames"}`` of the source. The agent config must be the checkpoint's (but for the chain's
+    acting options); the env may differ, with a warning naming the differences: with
+    ``action_mode=candidates`` a 1-orientation agent fine-tunes with 2 orientations (its networks
+    see placements, not orientations; grid actions are one per orientation and cell, so there
+    the weights do not fit)."""
+    try:
+        payload = load_checkpoint(path)
+    except CheckpointError as error:
+        raise CheckpointError(f"init_from={error}") from None
+
+    def chain_networks(config: dict) -> dict:
+        diffusion = {k: v for k, v in config.get("diffusion", {}).items() if k not in ACTING_OPTIONS}
+        return {**config, "diffusion": diffusion} if "diffusion" in config else dict(config)
+
+    mismatched = differences(chain_networks(payload["agent"]), chain_networks(agent), "agent")
+    if mismatched:
+        raise CheckpointError(f"init_from={path}: the checkpoint's agent differs from this run's (checkpoint vs run): "
+                              + ", ".join(mismatched))
     for name, module in (("actor", logits_module_of(actor)), ("critic", critic)):
         try:
             module.load_state_dict(payload[name])
         except (RuntimeError, KeyError) as error:
             problem = " ".join(str(error).split())[:300]
-            raise CheckpointError(f"{path}: its {name} weights do not fit this run's agent ({problem})") from None
+            raise CheckpointError(f"init_from={path}: its {name} weights do not fit this run's agent ({problem})") from None
+    changed = differences(payload["env"], env_config, "env")
+    if changed:
+        log.warning("init_from=%s was trained in another env (checkpoint vs run): %s", path, ", ".join(changed))
+    return {"checkpoint": str(path), "frames": payload.get("progress", {}).get("frames")}
 
 
 def payload_weights(payload: dict, actor, critic, loss, optimizers) -> None:
@@ -330,7 +359,6 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
     metrics: dict[str, float] = {}
     bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True,
                disable=not cfg.progress_bar)
-    # installed after the collector is built: ray.init (collector.backend=ray) sets its own handler
     def validation_point() -> None:
         nonlocal last_checkpoint
         score = validate(actor, cfg)
@@ -346,10 +374,11 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
         log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
                  progress["best_validation"])
 
-    if cfg.init_from and progress["frames"] == 0:  # the starting point competes for best.pt
-        validation_point()
+    # installed after the collector is built: ray.init (collector.backend=ray) sets its own handler
     with stop_on_sigterm() as stop:
         try:
+            if progress.get("init_from") and progress["best_validation"] < 0:  # the start competes for best.pt
+                validation_point()
             for step, batch in enumerate(collector):
                 lr_factor = anneal_learning_rates(cfg, optimizers, progress["frames"])  # frames before this batch
                 frames = batch.numel()

@@ -300,6 +300,9 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
     checkpoints, each trained in the env of the checkpoint's name."""
     from hydra import compose, initialize_config_dir
 
+    from binpack.factory import agent_config, make_agent, make_env
+    from binpack.train import init_weights, run_config
+
     evaluate_agents, train_all = experiment_script("evaluate_agents"), experiment_script("train_all")
     runs = train_all.runs()
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
@@ -307,7 +310,9 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
     for name, cfg in configs.items():
         start = cfg.optim.anneal_from_frames
         assert start is None or 0 <= start < cfg.collector.total_frames, name
-        assert cfg.init_from is None or (ROOT / cfg.init_from).is_file(), name
+        if cfg.init_from is not None:  # the source checkpoint fits the run's networks
+            probe = make_env(cfg, batch_size=1)
+            init_weights(ROOT / cfg.init_from, *make_agent(cfg, probe), agent_config(cfg), run_config(cfg, probe))
     for name, (parent, _) in train_all.FORKS.items():  # a fork goes on in its parent's env, past its end
         assert configs[name].env == configs[parent].env, name
         assert configs[name].collector.total_frames > configs[parent].collector.total_frames, name
@@ -473,7 +478,8 @@ def test_init_from_loads_a_checkpoints_networks_before_the_sac_targets_copy_them
     torch.manual_seed(2)
     fresh = make_networks(cfg, make_env(cfg, batch_size=1), initialise=False)[1]
     assert not torch.equal(next(fresh.parameters()), next(trained_critic.parameters()))
-    actor, critic, loss, _ = make_networks(cfg, make_env(cfg, batch_size=1), initialise=True)
+    actor, critic, loss, _, started_from = make_networks(cfg, make_env(cfg, batch_size=1), initialise=True)
+    assert started_from == {"checkpoint": str(source), "frames": None}  # saved_tiny_agent records no progress
     for loaded, trained in ((logits_module_of(actor), logits_module_of(trained_actor)), (critic, trained_critic)):
         want = trained.state_dict()
         assert all(torch.equal(value, want[name]) for name, value in loaded.state_dict().items())
@@ -481,22 +487,46 @@ def test_init_from_loads_a_checkpoints_networks_before_the_sac_targets_copy_them
 
 
 @pytest.mark.parametrize("other, problem", [
-    (["agent=categorical"], "same agent name: the checkpoint's is 'categorical'"),
-    (["loss=ppo"], "same agent critic: the checkpoint's is 'value'"),
-    (["agent.hidden=64", *CANDIDATES], "its actor weights do not fit this run's agent"),
-    (["env.orientations=1"], "its actor weights do not fit this run's agent"),  # grid actions: one per orientation
+    (["agent=categorical"], "agent.name ('categorical' vs 'diffusion')"),
+    ([*DIFFUSION, "loss=ppo"], "agent.critic ('value' vs 'twin_q')"),
+    ([*DIFFUSION, "agent.hidden=64", "agent.diffusion.steps=20"],
+     "agent.diffusion.steps (20 vs 10), agent.hidden (64 vs 32)"),
+    ([*DIFFUSION, "env.orientations=1"], "its actor weights do not fit this run's agent"),  # grid: one per orientation
 ])
 def test_init_from_refuses_a_checkpoint_whose_networks_differ(tmp_path, other, problem):
     from binpack.checkpoint import CheckpointError
     from binpack.factory import agent_config, make_agent, make_env
-    from binpack.train import init_weights
+    from binpack.train import init_weights, run_config
 
     source = tmp_path / "source.pt"
     saved_tiny_agent(source, *ZHAO, *other)
-    cfg = tiny_config(*ZHAO, *(CANDIDATES if CANDIDATES[0] in other else ()))
-    actor, critic = make_agent(cfg, make_env(cfg, batch_size=1))
+    cfg = tiny_config(*ZHAO, *DIFFUSION)
+    probe = make_env(cfg, batch_size=1)
+    actor, critic = make_agent(cfg, probe)
     with pytest.raises(CheckpointError, match=re.escape(problem)):
-        init_weights(source, actor, critic, agent_config(cfg))
+        init_weights(source, actor, critic, agent_config(cfg), run_config(cfg, probe))
+
+
+def test_init_from_accepts_other_acting_options_and_warns_of_another_env(tmp_path, caplog):
+    """The chain's acting options may differ (they do not change the networks); a checkpoint
+    trained in another env loads, with the differences in a warning."""
+    from binpack.checkpoint import save_checkpoint
+    from binpack.factory import agent_config, make_agent, make_env
+    from binpack.train import init_weights, run_config
+
+    source_cfg = tiny_config("env=cut1", "env.orientations=1", "env.support=zhao", *CANDIDATES, *DIFFUSION,
+                             "agent.diffusion.sampler=ddim", "agent.diffusion.sample_steps=2")
+    probe = make_env(source_cfg, batch_size=1)
+    actor, critic = make_agent(source_cfg, probe)
+    source = tmp_path / "source.pt"
+    save_checkpoint(source, env_config=run_config(source_cfg, probe), agent=agent_config(source_cfg), config={},
+                    actor=actor, critic=critic, progress={"frames": 1234})
+    cfg = tiny_config(*ZHAO, *CANDIDATES, *DIFFUSION)
+    probe = make_env(cfg, batch_size=1)
+    actor, critic = make_agent(cfg, probe)
+    with caplog.at_level("WARNING", logger="binpack.train"):
+        assert init_weights(source, actor, critic, agent_config(cfg), run_config(cfg, probe))["frames"] == 1234
+    assert "trained in another env" in caplog.text and "env.orientations (1 vs 2)" in caplog.text
 
 
 @pytest.mark.slow
@@ -514,13 +544,20 @@ def test_a_run_started_from_another_checkpoint_validates_it_first_and_a_bad_one_
     assert f"initialised from {source}" in log
     first = float(re.search(r"frames 0: validation utilisation ([0-9.]+)", log).group(1))
     progress = json.loads((run / "progress.json").read_text())
-    assert progress["best_validation"] >= first - 1e-4
+    assert progress["init_from"] == {"checkpoint": str(source), "frames": None}
+    best = load_checkpoint(run / "best.pt")
+    if best["progress"]["frames"] == 0:  # training never validated higher: best.pt holds the source's weights
+        assert progress["best_validation"] == pytest.approx(first, abs=1e-4)
+        assert all(torch.equal(value, load_checkpoint(source)["actor"][name]) for name, value in best["actor"].items())
+    else:
+        assert progress["best_validation"] > first - 1e-4
     with open(run / "logs" / "csv" / "scalars" / "validation_utilization.csv") as rows:
         assert rows.readline().split(",")[0] == "0"  # the curve starts at the initial weights
     result = train(run, *overrides, "collector.total_frames=192")  # resumed: its own weights, not the source's
     assert result.returncode == 0, result.stderr[-3000:]
     assert (run / "train.log").read_text().count("initialised from") == 1
-    for bad, problem in ((tmp_path / "missing.pt", "missing.pt"), (source, "the checkpoint's is 'categorical'")):
+    for bad, problem in ((tmp_path / "missing.pt", "init_from=" + str(tmp_path / "missing.pt") + ": checkpoint not found"),
+                         (source, "agent.name ('categorical' vs 'diffusion')")):
         result = train(tmp_path / "bad", "env=cut1", *CANDIDATES, f"init_from={bad}", "collector.total_frames=128")
         assert result.returncode == 2 and problem in result.stderr, result.stderr[-3000:]
         assert not (tmp_path / "bad" / "checkpoint.pt").exists()
