@@ -111,6 +111,9 @@ def zhao_table() -> str:
                  {d: f"{setting}-{d}-ppo-diffusion-anneal" for d in DATASETS}, "trained chain", "agents"),
                 ("**diffusion actor**, PPO continued, learning rates restarted and annealed to 0",
                  {d: f"{setting}-{d}-ppo-diffusion-restart" for d in DATASETS}, "trained chain", "agents"),
+                ("**diffusion actor**, PPO fine-tuned from a shipped 1-orientation PPO agent (CUT-1 from "
+                 "CUT-1's, CUT-2 and RS from CUT-2's), learning rates annealed to 0",
+                 {d: f"{setting}-{d}-ppo-diffusion-transfer" for d in DATASETS}, "trained chain", "agents"),
                 ("previous diffusion agents (DDIM 5)", sac, "trained chain", "agents_v1")):
             row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
@@ -154,10 +157,16 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                      "annealed from 0.8M to 0 at 1.2M)",
     "zhao2-cut2": "2 orientations, CUT-2, SAC",
     "zhao2-cut2-ppo-diffusion": "2 orientations, CUT-2, PPO with the diffusion actor (learning rates annealed from 1.0M)",
+    "zhao2-rs-ppo-diffusion-transfer": "2 orientations, RS, fine-tuned from the shipped 1-orientation CUT-2 agent "
+                                       "(`init_from`; frames of the fine-tuning), learning rates annealed to 0 at 0.5M",
+    "zhao2-cut1-ppo-diffusion-transfer": "2 orientations, CUT-1, fine-tuned from the shipped 1-orientation CUT-1 agent "
+                                         "(frames of the fine-tuning), learning rates annealed to 0 at 0.8M",
+    "zhao2-cut2-ppo-diffusion-transfer": "2 orientations, CUT-2, fine-tuned from the shipped 1-orientation CUT-2 agent "
+                                         "(frames of the fine-tuning), learning rates annealed to 0 at 0.6M",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
-ZHAO_CHECKPOINTS = (200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_200_000, 2_400_000)
+ZHAO_CHECKPOINTS = (0, 200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_200_000, 2_400_000)
 
 
 def validation_at(run: str, frames: int) -> float | None:
