@@ -14,6 +14,8 @@ import argparse
 import json
 from pathlib import Path
 
+from train_all import SETTINGS
+
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "experiments" / "results" / "cross_setting.json"
 
@@ -24,7 +26,6 @@ def cross_validation(checkpoint: Path, dataset: str, setting: str, num_sequences
     from binpack.evaluate import CONFIG_DIR
     from binpack.factory import agent_config, make_agent, make_env
     from binpack.train import init_weights, run_config, validate
-    from train_all import SETTINGS
 
     with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base=None):
         cfg = compose("train", overrides=["+experiment=scale_ppo_diffusion", "agent=diffusion", f"env={dataset}",
@@ -39,7 +40,6 @@ def main() -> None:
     import torch
 
     from binpack.io import write_atomic
-    from train_all import SETTINGS
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, required=True)

@@ -561,3 +561,20 @@ def test_a_run_started_from_another_checkpoint_validates_it_first_and_a_bad_one_
         result = train(tmp_path / "bad", "env=cut1", *CANDIDATES, f"init_from={bad}", "collector.total_frames=128")
         assert result.returncode == 2 and problem in result.stderr, result.stderr[-3000:]
         assert not (tmp_path / "bad" / "checkpoint.pt").exists()
+
+
+def test_cross_setting_validation_of_a_checkpoint_in_its_own_setting_is_the_harness_policys():
+    """experiments/cross_setting.py loads a checkpoint as init_from does; in the setting it was
+    trained in, its validation equals that of the evaluation harness' own loading of the policy."""
+    from binpack.checkpoint import policy_from_checkpoint
+    from binpack.factory import make_env
+    from binpack.rollout import run_episodes
+
+    cross_setting = experiment_script("cross_setting")
+    checkpoint = ROOT / "checkpoints" / "zhao-cut1.pt"
+    score = cross_setting.cross_validation(checkpoint, "cut1", "zhao", num_sequences=4)
+    cfg = tiny_config("env=cut1", "env.orientations=1", "env.support=zhao", "+experiment=scale_ppo_diffusion",
+                      "agent=diffusion")
+    env = make_env(cfg, batch_size=4, seed=cfg.validation.seed)
+    records, _ = run_episodes(policy_from_checkpoint(checkpoint, env), env, 4, progress=False)
+    assert score == pytest.approx(sum(r.utilization for r in records) / 4)
