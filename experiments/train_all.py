@@ -42,7 +42,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000,
           "zhao-cut2-ppo-diffusion-schedule": 2_800_000, "zhao-cut2-ppo-diffusion-anneal-seed1": 2_600_000,
           "zhao2-cut1-ppo-diffusion-transfer": 800_000, "zhao2-cut2-ppo-diffusion-transfer": 600_000,
-          "zhao2-rs-ppo-diffusion-transfer": 500_000}
+          "zhao2-rs-ppo-diffusion-transfer": 500_000, "zhao-cut2-ppo-diffusion-finetune": 500_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -117,6 +117,12 @@ def runs() -> dict[str, list[str]]:
         table[f"zhao2-{dataset}-ppo-diffusion-transfer"] = [
             "+experiment=scale_ppo_diffusion", "agent=diffusion", f"env={dataset}", *SETTINGS["zhao2"],
             f"init_from=checkpoints/{source}.pt", "optim.anneal_from_frames=0"]
+    # the shipped 1-orientation CUT-2 agent trained on in its own setting at a third of the rates
+    # (with 2 orientations the full rates first lost 1 point of validation), annealed to 0
+    table["zhao-cut2-ppo-diffusion-finetune"] = [
+        "+experiment=scale_ppo_diffusion", "agent=diffusion", "env=cut2", *SETTINGS["zhao"],
+        "init_from=checkpoints/zhao-cut2.pt", "optim.anneal_from_frames=0", "optim.actor_lr=1.0e-4",
+        "optim.critic_lr=1.7e-4"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():
