@@ -327,7 +327,8 @@ def init_weights(path, actor, critic, agent: dict, env_config: dict) -> dict:
             module.load_state_dict(payload[name])
         except (RuntimeError, KeyError) as error:
             problem = " ".join(str(error).split())[:300]
-            raise CheckpointError(f"init_from={path}: its {name} weights do not fit this run's agent ({problem})") from None
+            raise CheckpointError(
+                f"init_from={path}: its {name} weights do not fit this run's agent ({problem})") from None
     changed = differences(payload["env"], env_config, "env")
     if changed:
         log.warning("init_from=%s was trained in another env (checkpoint vs run): %s", path, ", ".join(changed))
@@ -359,6 +360,7 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
     metrics: dict[str, float] = {}
     bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True,
                disable=not cfg.progress_bar)
+
     def validation_point() -> None:
         nonlocal last_checkpoint
         score = validate(actor, cfg)

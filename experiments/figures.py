@@ -127,6 +127,8 @@ ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:
              ("2 or., diffusion PPO, networks twice as wide", "zhao2-{d}-ppo-diffusion-wide", "tab:purple", "--"),
              ("2 or., fine-tuned from a shipped 1-or. PPO agent (its frames only)", "zhao2-{d}-ppo-diffusion-transfer",
               "tab:pink", "--"),
+             ("1 or., shipped CUT-2 agent fine-tuned at 1/3 the rates (its frames only)",
+              "zhao-{d}-ppo-diffusion-finetune", "tab:pink", ":"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 

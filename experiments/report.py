@@ -145,6 +145,8 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
     "zhao-cut2": "CUT-2, SAC",
     "zhao-cut2-ppo-diffusion": "CUT-2, PPO with the diffusion actor (DDIM 5)",
     "zhao-cut2-ppo-diffusion-anneal": "CUT-2, the same continued from 2.0M frames, learning rates annealed to 0 at 2.6M (shipped)",
+    "zhao-cut2-ppo-diffusion-finetune": "CUT-2, the shipped agent trained on (`init_from`; frames of the fine-tuning) at a "
+                                        "third of the rates, annealed to 0 at 0.5M",
     "zhao-cut2-ppo-diffusion-schedule": "CUT-2, a fresh PPO diffusion run, learning rates annealed from 400k frames to 0 "
                                         "at 2.8M, the learner in bfloat16",
     "zhao2-rs": "2 orientations, RS, SAC",

@@ -556,7 +556,8 @@ def test_a_run_started_from_another_checkpoint_validates_it_first_and_a_bad_one_
     result = train(run, *overrides, "collector.total_frames=192")  # resumed: its own weights, not the source's
     assert result.returncode == 0, result.stderr[-3000:]
     assert (run / "train.log").read_text().count("initialised from") == 1
-    for bad, problem in ((tmp_path / "missing.pt", "init_from=" + str(tmp_path / "missing.pt") + ": checkpoint not found"),
+    missing = tmp_path / "missing.pt"
+    for bad, problem in ((missing, f"init_from={missing}: checkpoint not found"),
                          (source, "agent.name ('categorical' vs 'diffusion')")):
         result = train(tmp_path / "bad", "env=cut1", *CANDIDATES, f"init_from={bad}", "collector.total_frames=128")
         assert result.returncode == 2 and problem in result.stderr, result.stderr[-3000:]
