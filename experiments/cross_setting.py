@@ -1,7 +1,8 @@
 """Validate PPO diffusion checkpoints in settings they were not trained in (before any fine-tuning).
 
 Each (checkpoint, dataset, setting) is the training app's validation: the deterministic policy
-on 200 sequences of the dataset's training generator at seed 7777 (never the test files), with
+on 200 (``--num-sequences``) sequences of the dataset's training generator at seed 7777 (never
+the test files), with
 the checkpoint's actor loaded as ``init_from`` loads it (the same agent config, another env).
 Results go to ``results/cross_setting.json`` (one entry per triple, later calls add to it).
 
@@ -45,6 +46,8 @@ def main() -> None:
     parser.add_argument("--checkpoint", type=Path, required=True)
     parser.add_argument("--datasets", nargs="+", choices=["rs", "cut1", "cut2"], required=True)
     parser.add_argument("--settings", nargs="+", choices=list(SETTINGS), required=True)
+    parser.add_argument("--num-sequences", type=int, default=200,
+                        help="validation sequences (200 as in training; more to tell close checkpoints apart)")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -53,11 +56,12 @@ def main() -> None:
         else str(args.checkpoint)
     for dataset in args.datasets:
         for setting in args.settings:
-            score = cross_validation(args.checkpoint, dataset, setting)
-            results[f"{name} {dataset} {setting}"] = {"checkpoint": name, "dataset": dataset, "setting": setting,
-                                                      "validation_utilization": score}
+            score = cross_validation(args.checkpoint, dataset, setting, args.num_sequences)
+            key = f"{name} {dataset} {setting}" + (f" {args.num_sequences}" if args.num_sequences != 200 else "")
+            results[key] = {"checkpoint": name, "dataset": dataset, "setting": setting,
+                            "num_sequences": args.num_sequences, "validation_utilization": score}
             write_atomic(OUT, json.dumps(results, indent=2, sort_keys=True) + "\n")  # each result as it comes
-            print(f"{name} on {dataset}, {setting}: {100 * score:.1f}%")
+            print(f"{name} on {dataset}, {setting}, {args.num_sequences} sequences: {100 * score:.1f}%")
 
 
 if __name__ == "__main__":
