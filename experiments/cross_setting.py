@@ -1,10 +1,10 @@
-"""Validate PPO diffusion checkpoints in settings they were not trained in (before any fine-tuning).
+"""Validate PPO diffusion checkpoints in any setting, also ones they were not trained in.
 
 Each (checkpoint, dataset, setting) is the training app's validation: the deterministic policy
 on 200 (``--num-sequences``) sequences of the dataset's training generator at seed 7777 (never
-the test files), with
-the checkpoint's actor loaded as ``init_from`` loads it (the same agent config, another env).
-Results go to ``results/cross_setting.json`` (one entry per triple, later calls add to it).
+the test files), with the checkpoint's actor loaded as ``init_from`` loads it (the same agent
+config, possibly another env). Results go to ``results/cross_setting.json`` (one entry per
+triple and sequence count; later calls add to it).
 
     python experiments/cross_setting.py --checkpoint checkpoints/zhao-cut2.pt --datasets cut2 rs --settings zhao2
 """
