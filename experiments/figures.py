@@ -169,16 +169,20 @@ def training_curves(file: str, runs: list[tuple[str, str, str, str]], lines: lis
 
 
 def packings() -> None:
+    """The best of the first 50 test packings of each shipped paper-setting agent, from its
+    evaluation's placements (``outputs/agent-eval``); left as it is when those are missing (a
+    fresh checkout), not redrawn empty."""
     import matplotlib.pyplot as plt
 
     from binpack.placements import load_placements
     from binpack.render import draw_packing, render_steps
 
+    paths = [ROOT / "outputs" / "agent-eval" / f"paper-{d}" / "trained_chain" / "placements.jsonl" for d in DATASETS]
+    if not all(path.exists() for path in paths):
+        print("packings.png left as it is: no evaluation placements under outputs/agent-eval")
+        return
     figure = plt.figure(figsize=(4.2 * len(DATASETS), 4.4))
-    for column, dataset in enumerate(DATASETS):
-        path = ROOT / "outputs" / "agent-eval" / f"paper-{dataset}" / "trained_chain" / "placements.jsonl"
-        if not path.exists():
-            continue
+    for column, (dataset, path) in enumerate(zip(DATASETS, paths)):
         records = [json.loads(line) for line in path.read_text().splitlines()]
         best = max(records[:50], key=lambda r: r["utilization"])
         ax = figure.add_subplot(1, len(DATASETS), column + 1, projection="3d")
