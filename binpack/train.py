@@ -153,7 +153,6 @@ class PPOLearner:
     def __init__(self, cfg, loss, optimizers) -> None:
         self.cfg, self.loss, self.optimizers = cfg, loss, optimizers
         self.advantage = make_advantage(cfg, loss.critic_network)
-        self.buffer = make_replay_buffer(cfg, size=frames_per_batch(cfg))
         self.parameters = [list(loss.actor_network_params.values(True, True)),
                            list(loss.critic_network_params.values(True, True))]
 

@@ -390,6 +390,42 @@ def test_async_collection_yields_one_workers_batches_and_follows_the_learners_we
         torch.set_num_threads(threads)
 
 
+@pytest.mark.parametrize("collection", [[], ["collector.workers=2"]])
+def test_collected_diffusion_batches_carry_fresh_chain_noise_and_ppo_reproduces_their_log_probs(collection):
+    """loss=ppo with the diffusion actor: every transition a TorchRL collector records holds the
+    chain's noise, drawn afresh at each step, so ClipPPOLoss recomputes each stored action's
+    log-probability exactly (a first minibatch at ratio 1). Before, the collector dropped the
+    noise and the actor reused one draw, so a fine-tuned chain started PPO at a KL of about 2."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from binpack.factory import make_agent, make_collector, make_env, make_loss
+    from binpack.modules import logits_module_of
+
+    cfg = tiny_config("agent=diffusion", "loss=ppo", *DIFFUSION, *CANDIDATES, *collection)
+    torch.manual_seed(0)
+    actor, critic = make_agent(cfg, make_env(cfg, batch_size=1))
+    torch.nn.init.normal_(logits_module_of(actor).denoiser.body[-1].weight)  # a chain that hears its noise
+    loss, _ = make_loss(cfg, actor, critic)
+    threads = torch.get_num_threads()
+    collector = make_collector(cfg, actor, env_seed=0, total_frames=-1)
+    try:
+        batches = iter(collector)
+        collected = [next(batches), next(batches)]
+    finally:
+        collector.shutdown()
+        torch.set_num_threads(threads)
+    for batch in collected:
+        assert "chain_noise" in batch.keys(), "the collector dropped the chain's noise"
+        noise = batch["chain_noise"]
+        assert noise.shape[:2] == batch.batch_size and noise.abs().sum() > 0
+        assert not torch.equal(noise[:, 0], noise[:, 1])  # not one draw carried from step to step
+        with set_exploration_type(ExplorationType.DETERMINISTIC), torch.no_grad():
+            replayed = actor.get_dist(batch.exclude("logits")).log_prob(batch["action"])
+            terms = loss(batch.reshape(-1))
+        assert torch.allclose(replayed, batch["action_log_prob"], atol=1e-4)
+        assert abs(terms["kl_approx"].item()) < 1e-5 and terms["clip_fraction"].item() == 0
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("collection", [["collector.workers=2"], ["collector.sync=false"]])
 def test_collection_in_worker_processes_samples_reproducibly(collection):

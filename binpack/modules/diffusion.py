@@ -15,9 +15,14 @@ values standardised over the feasible actions, so the gradient is Q itself; DDIM
 same gradient to its noise estimate); optional best-of-n (n chains, the logits of the chain
 whose best action has the highest twin-min Q).
 
-``record_noise``: the chain's noise is written as ``chain_noise`` with the transition and
-reused when present, so the logits of a stored transition are an exact function of (state,
-noise): the exact log-probability an on-policy loss (PPO) needs.
+``record_noise``: every call writes its chain's noise as ``chain_noise`` (zeros for the
+noise-free chain). Sampling (``RANDOM``, as in TorchRL's collectors) always draws fresh noise;
+otherwise stored noise is reused when present (TorchRL's losses run under deterministic
+exploration), so the logits of a stored transition are an exact function of (state, noise):
+the exact log-probability PPO needs. Two collector behaviours make this rule the one that
+works: a collector carries ``chain_noise`` from step to step as an input key (so acting must
+not reuse it), and it records only the output keys of a dry run made under deterministic
+exploration (hence the zeros there).
 
 Example:
     >>> import torch
@@ -356,16 +361,18 @@ class DiffusionLogits(LogitsModule):
         return F.mse_loss(output, noise)
 
     def chain_noise(self, td: TensorDictBase, n: int, device) -> bool | torch.Tensor:
-        """The acting chain's noise: the stored draws (``record_noise``), fresh draws when
-        sampling (recorded ones with ``record_noise``), or none (noise-free chain)."""
-        stored = td.get("chain_noise", None) if self.record_noise else None
+        """The chain's noise: fresh draws when sampling; otherwise none (the noise-free chain),
+        or with ``record_noise`` the stored draws, zeros when there are none."""
+        if is_random():
+            if not self.record_noise:
+                return True
+            return torch.randn(n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions, device=device)
+        if not self.record_noise:
+            return False
+        stored = td.get("chain_noise", None)
         if stored is not None:
             return stored
-        if not is_random():
-            return False
-        if not self.record_noise:
-            return True
-        return torch.randn(n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions, device=device)
+        return torch.zeros(n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions, device=device)
 
     def compute(self, td: TensorDictBase, train: bool = False) -> dict[str, torch.Tensor]:
         observation = self.observe(td)
