@@ -153,9 +153,10 @@ def fork(name: str) -> None:
 
 
 def command(name: str, overrides: list[str]) -> list[str]:
-    return [sys.executable, "-m", "binpack.train", *overrides, "threads=1", "progress_bar=false",
-            "validation.every_frames=200000", "validation.num_sequences=200", f"logger.group={name}",
-            f"hydra.run.dir=outputs/runs/{name}"]
+    """The run's command line: the report's defaults first, so a run's own overrides replace them
+    (Hydra keeps the last value of a key)."""
+    return [sys.executable, "-m", "binpack.train", "threads=1", "progress_bar=false", "validation.every_frames=200000",
+            "validation.num_sequences=200", *overrides, f"logger.group={name}", f"hydra.run.dir=outputs/runs/{name}"]
 
 
 def finished(name: str, overrides: list[str]) -> bool:

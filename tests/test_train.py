@@ -459,6 +459,19 @@ def test_a_tiny_run_with_async_collection_trains_and_counts_its_frames(tmp_path)
     assert progress["frames"] == 256 and progress["updates"] > 0
 
 
+def test_a_runs_own_overrides_replace_train_alls_defaults():
+    from hydra import compose, initialize_config_dir
+
+    train_all = experiment_script("train_all")
+    runs = train_all.runs()
+    name = "zhao-cut2-ppo-diffusion-finetune-noise"
+    args = train_all.command(name, runs[name])
+    overrides = [arg for arg in args[args.index("binpack.train") + 1:] if not arg.startswith("hydra.")]
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose(config_name="train", overrides=overrides)
+    assert cfg.validation.num_sequences == 1000 and cfg.validation.every_frames == 200000 and cfg.threads == 1
+
+
 def test_a_fork_starts_as_a_copy_of_its_parents_checkpoints_and_logs(tmp_path, monkeypatch):
     """train_all.fork: the parent's checkpoint.pt, best.pt and CSV logs, not its wandb run,
     final.pt, progress.json or hidden files; an existing fork folder is left alone."""
