@@ -118,7 +118,7 @@ def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
 
 
 # the diffusion block's options that change how a trained chain acts, not its networks
-ACTING_OPTIONS = ("sampler", "sample_steps", "eta", "guidance_scale", "best_of")
+ACTING_OPTIONS = ("sampler", "sample_steps", "eta", "acting_noise", "guidance_scale", "best_of")
 SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed")  # next_candidates: Q critics only
 
 

@@ -129,11 +129,16 @@ ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:
               "tab:pink", "--"),
              ("1 or., shipped CUT-2 agent fine-tuned at 1/3 the rates (its frames only)",
               "zhao-{d}-ppo-diffusion-finetune", "tab:pink", ":"),
+             ("2 or., the same fine-tuning, the chain's noise drawn and stored", "zhao2-{d}-ppo-diffusion-transfer-noise",
+              "tab:gray", "--"),
+             ("1 or., the same fine-tuning, the chain's noise drawn and stored", "zhao-{d}-ppo-diffusion-finetune-noise",
+              "tab:gray", ":"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 
 def training_curves(file: str, runs: list[tuple[str, str, str, str]], lines: list[tuple[str, str, str]]) -> None:
-    """Validation utilisation (deterministic policy, 200 held-out generated sequences) and the
+    """Validation utilisation (deterministic policy, 200 held-out generated sequences, 1,000 where a run
+    says) and the
     actor loss against frames of ``runs`` (label, run name pattern, colour, line style) against
     the previous 40,000-frame agents of the first run pattern (their best validation, a marker at
     their last frame) and the heuristics' ``lines`` (setting, heuristic, colour)."""

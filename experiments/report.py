@@ -165,6 +165,11 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                          "(frames of the fine-tuning), learning rates annealed to 0 at 0.8M",
     "zhao2-cut2-ppo-diffusion-transfer": "2 orientations, CUT-2, fine-tuned from the shipped 1-orientation CUT-2 agent "
                                          "(frames of the fine-tuning), learning rates annealed to 0 at 0.6M",
+    "zhao-cut2-ppo-diffusion-finetune-noise": "CUT-2, the same fine-tuning as `zhao-cut2-ppo-diffusion-finetune` with the "
+                                              "chain's noise drawn at each step and stored (1,000 validation sequences)",
+    "zhao2-cut1-ppo-diffusion-transfer-noise": "2 orientations, CUT-1, the fine-tuning of `zhao2-cut1-ppo-diffusion-transfer` "
+                                               "with the chain's noise drawn at each step and stored, annealed to 0 at "
+                                               "0.6M (1,000 validation sequences)",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)

@@ -43,7 +43,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion-schedule": 2_800_000, "zhao-cut2-ppo-diffusion-anneal-seed1": 2_600_000,
           "zhao2-cut1-ppo-diffusion-transfer": 800_000, "zhao2-cut2-ppo-diffusion-transfer": 600_000,
           "zhao2-rs-ppo-diffusion-transfer": 500_000, "zhao-cut2-ppo-diffusion-finetune": 500_000,
-          "zhao2-cut1-ppo-diffusion-transfer-noise": 600_000, "zhao-cut2-ppo-diffusion-finetune-noise": 500_000}
+          "zhao2-cut1-ppo-diffusion-transfer-noise": 600_000, "zhao-cut2-ppo-diffusion-finetune-noise": 500_000,
+          "zhao2-cut2-ppo-diffusion-transfer-exact": 600_000, "zhao-cut2-ppo-diffusion-finetune-exact": 500_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -126,10 +127,14 @@ def runs() -> dict[str, list[str]]:
         "optim.critic_lr=1.7e-4"]
     # the PPO diffusion runs above acted with one noise draw per env in their first batch and the
     # noise-free chain after it (a TorchRL collector dropped chain_noise): a fine-tuned chain began
-    # at a KL of about 2. The same fine-tuning with the chain's noise drawn at each step and stored,
-    # checkpoints chosen on 1,000 validation sequences
+    # at a KL of about 2. Two fine-tunings again with exact ratios from the first batch, checkpoints
+    # chosen on 1,000 validation sequences: "-noise" acting with the chain's noise (stopped at 246k
+    # and 238k frames, after a 200k validation 2.5 and 1.6 points down), "-exact" noise-free as
+    # scale_ppo_diffusion now
     for name in ("zhao2-cut1-ppo-diffusion-transfer", "zhao-cut2-ppo-diffusion-finetune"):
-        table[f"{name}-noise"] = [*table[name], "validation.num_sequences=1000"]
+        table[f"{name}-noise"] = [*table[name], "validation.num_sequences=1000", "agent.diffusion.acting_noise=1.0"]
+    for name in ("zhao2-cut2-ppo-diffusion-transfer", "zhao-cut2-ppo-diffusion-finetune"):
+        table[f"{name}-exact"] = [*table[name], "validation.num_sequences=1000"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():

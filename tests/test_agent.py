@@ -150,6 +150,21 @@ def test_deterministic_chain_is_reproducible_and_random_chain_varies():
         assert not torch.equal(actor(td.clone())["logits"], actor(td.clone())["logits"])
 
 
+def test_a_noise_free_acting_chain_samples_its_actions_from_the_deterministic_logits():
+    logits = DiffusionLogits(**GRID, steps=10, sampler="ddpm", hidden=32, acting_noise=0.0, record_noise=True, **SMALL)
+    torch.nn.init.normal_(logits.denoiser.body[-1].weight)
+    actor = make_actor(logits)
+    td = observation(64, 600, feasible=list(range(600)))
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        greedy = actor(td.clone())
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        sampled = [actor(td.clone()) for _ in range(2)]
+    assert all(torch.equal(s["logits"], greedy["logits"]) and not s["chain_noise"].any() for s in sampled)
+    assert not torch.equal(sampled[0]["action"], sampled[1]["action"])
+    with pytest.raises(ValueError, match="acting_noise"):
+        DiffusionLogits(**GRID, steps=10, acting_noise=-0.5, **SMALL)
+
+
 @pytest.mark.parametrize("sampler", ["ddpm", "ddim"])
 def test_recorded_chain_noise_makes_the_log_probability_exact(sampler):
     logits = DiffusionLogits(**GRID, steps=10, sampler=sampler, sample_steps=4, eta=1.0, hidden=32,

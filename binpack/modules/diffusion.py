@@ -15,14 +15,15 @@ values standardised over the feasible actions, so the gradient is Q itself; DDIM
 same gradient to its noise estimate); optional best-of-n (n chains, the logits of the chain
 whose best action has the highest twin-min Q).
 
-``record_noise``: every call writes its chain's noise as ``chain_noise`` (zeros for the
-noise-free chain). Sampling (``RANDOM``, as in TorchRL's collectors) always draws fresh noise;
-otherwise stored noise is reused when present (TorchRL's losses run under deterministic
-exploration), so the logits of a stored transition are an exact function of (state, noise):
-the exact log-probability PPO needs. Two collector behaviours make this rule the one that
-works: a collector carries ``chain_noise`` from step to step as an input key (so acting must
-not reuse it), and it records only the output keys of a dry run made under deterministic
-exploration (hence the zeros there).
+``acting_noise`` scales the draws when sampling (0: the noise-free chain acts, its action
+still sampled from its logits; best-of-n chains excepted). ``record_noise``: every call writes
+its chain's noise as ``chain_noise`` (zeros for the noise-free chain). Sampling (``RANDOM``,
+as in TorchRL's collectors) always draws afresh; otherwise stored noise is reused when present
+(TorchRL's losses run under deterministic exploration), so the logits of a stored transition
+are an exact function of (state, noise): the exact log-probability PPO needs. Two collector
+behaviours make this rule the one that works: a collector carries ``chain_noise`` from step to
+step as an input key (so acting must not reuse it), and it records only the output keys of a
+dry run made under deterministic exploration (hence the zeros there).
 
 Example:
     >>> import torch
@@ -179,6 +180,9 @@ class DiffusionLogits(LogitsModule):
         steps: T of the noise schedule (the paper: 100); ``schedule``: linear | cosine.
         sampler: chain used to act, ``"ddpm"`` (all T steps) or ``"ddim"`` (``sample_steps``).
         eta: DDIM noise (0 deterministic updates, 1 DDPM-like).
+        acting_noise: the standard deviation of the chain's Gaussian draws when sampling: 1 the
+            chain as its schedule defines it, 0 the noise-free chain (the action is still
+            sampled from its logits), between them a cooler chain.
         train_sampler, train_steps: the chain run with gradients in training
             (``compute(td, train=True)``, what :class:`~binpack.objectives.PackingSACLoss` uses).
         guidance_scale: critic guidance weight (needs :meth:`attach_critic`); best_of: chains
@@ -219,6 +223,7 @@ class DiffusionLogits(LogitsModule):
         clip: float = 1.0,
         prediction: str = "x0",
         centre: bool = False,
+        acting_noise: float = 1.0,
         record_noise: bool = False,
         **options,
     ) -> None:
@@ -230,6 +235,8 @@ class DiffusionLogits(LogitsModule):
             raise ValueError(f"unknown prediction {prediction!r}; expected one of {PREDICTIONS}")
         if best_of < 1:
             raise ValueError(f"best_of must be >= 1, got {best_of}")
+        if not acting_noise >= 0:
+            raise ValueError(f"acting_noise must be >= 0, got {acting_noise}")
         if record_noise and best_of > 1:
             raise ValueError("record_noise and best_of > 1 exclude each other (best-of-n picks among chains)")
         L, W, _ = self.container
@@ -245,7 +252,7 @@ class DiffusionLogits(LogitsModule):
         self.train_sampler, self.train_steps = train_sampler, train_steps
         self.guidance_scale, self.best_of = guidance_scale, best_of
         self.logit_scale, self.clip, self.prediction, self.centre = logit_scale, clip, prediction, centre
-        self.record_noise = record_noise
+        self.acting_noise, self.record_noise = float(acting_noise), record_noise
         if record_noise:
             self.in_keys = [*self.in_keys, "chain_noise"]
             self.out_keys = [*self.out_keys, "chain_noise"]
@@ -361,18 +368,18 @@ class DiffusionLogits(LogitsModule):
         return F.mse_loss(output, noise)
 
     def chain_noise(self, td: TensorDictBase, n: int, device) -> bool | torch.Tensor:
-        """The chain's noise: fresh draws when sampling; otherwise none (the noise-free chain),
-        or with ``record_noise`` the stored draws, zeros when there are none."""
+        """The chain's noise: draws of standard deviation ``acting_noise`` when sampling;
+        otherwise none (the noise-free chain), or with ``record_noise`` the stored draws, zeros
+        when there are none."""
+        shape = (n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions)
         if is_random():
-            if not self.record_noise:
+            if self.acting_noise == 1.0 and not self.record_noise:
                 return True
-            return torch.randn(n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions, device=device)
+            return torch.randn(shape, device=device).mul_(self.acting_noise)
         if not self.record_noise:
             return False
         stored = td.get("chain_noise", None)
-        if stored is not None:
-            return stored
-        return torch.zeros(n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions, device=device)
+        return stored if stored is not None else torch.zeros(shape, device=device)
 
     def compute(self, td: TensorDictBase, train: bool = False) -> dict[str, torch.Tensor]:
         observation = self.observe(td)
@@ -391,7 +398,7 @@ class DiffusionLogits(LogitsModule):
         else:
             raw = self.best_chain(td, condition, q_values)
         out = self.finish(td, observation, raw, flat)
-        if isinstance(noise, torch.Tensor):
+        if self.record_noise:
             out["chain_noise"] = noise
         return out
 

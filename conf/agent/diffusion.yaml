@@ -16,6 +16,7 @@ diffusion:
   sampler: ddpm             # chain used to act: ddpm (all T steps) | ddim (sample_steps)
   sample_steps: 10
   eta: 0.0
+  acting_noise: 1.0         # std of the chain's draws when sampling (0: the noise-free chain acts)
   train_sampler: ddim       # chain run with gradients in the actor loss
   train_steps: 5
   guidance_scale: 0.0       # critic guidance (the paper's eq. 6)
