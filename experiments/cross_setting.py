@@ -34,7 +34,7 @@ def cross_validation(checkpoint: Path, dataset: str, setting: str, num_sequences
     probe = make_env(cfg, batch_size=1)
     actor, critic = make_agent(cfg, probe)
     init_weights(checkpoint, actor, critic, agent_config(cfg), run_config(cfg, probe))
-    return validate(actor.eval(), cfg)
+    return validate(actor, cfg)
 
 
 def main() -> None:
