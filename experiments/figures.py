@@ -129,10 +129,14 @@ ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:
               "tab:pink", "--"),
              ("1 or., shipped CUT-2 agent fine-tuned at 1/3 the rates (its frames only)",
               "zhao-{d}-ppo-diffusion-finetune", "tab:pink", ":"),
-             ("2 or., the same fine-tuning, the chain's noise drawn and stored", "zhao2-{d}-ppo-diffusion-transfer-noise",
+             ("2 or., the same fine-tuning acting with the chain's noise", "zhao2-{d}-ppo-diffusion-transfer-noise",
               "tab:gray", "--"),
-             ("1 or., the same fine-tuning, the chain's noise drawn and stored", "zhao-{d}-ppo-diffusion-finetune-noise",
+             ("1 or., the same fine-tuning acting with the chain's noise", "zhao-{d}-ppo-diffusion-finetune-noise",
               "tab:gray", ":"),
+             ("2 or., the same fine-tuning, exact ratios from its first batch", "zhao2-{d}-ppo-diffusion-transfer-exact",
+              "black", "--"),
+             ("1 or., the same fine-tuning, exact ratios from its first batch", "zhao-{d}-ppo-diffusion-finetune-exact",
+              "black", ":"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 

@@ -114,6 +114,11 @@ def zhao_table() -> str:
                 ("**diffusion actor**, PPO fine-tuned from a shipped 1-orientation PPO agent (CUT-1 from "
                  "CUT-1's, CUT-2 and RS from CUT-2's), learning rates annealed to 0",
                  {d: f"{setting}-{d}-ppo-diffusion-transfer" for d in DATASETS}, "trained chain", "agents"),
+                ("**diffusion actor**, the same fine-tuning with exact ratios from its first batch (chosen on 1,000 "
+                 "validation sequences)", {d: f"{setting}-{d}-ppo-diffusion-transfer-exact" for d in DATASETS},
+                 "trained chain", "agents"),
+                ("**diffusion actor**, PPO, the shipped CUT-2 agent trained on at a third of the rates, exact ratios",
+                 {"cut2": f"{setting}-cut2-ppo-diffusion-finetune-exact"}, "trained chain", "agents"),
                 ("previous diffusion agents (DDIM 5)", sac, "trained chain", "agents_v1")):
             row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
@@ -165,11 +170,16 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                          "(frames of the fine-tuning), learning rates annealed to 0 at 0.8M",
     "zhao2-cut2-ppo-diffusion-transfer": "2 orientations, CUT-2, fine-tuned from the shipped 1-orientation CUT-2 agent "
                                          "(frames of the fine-tuning), learning rates annealed to 0 at 0.6M",
-    "zhao-cut2-ppo-diffusion-finetune-noise": "CUT-2, the same fine-tuning as `zhao-cut2-ppo-diffusion-finetune` with the "
-                                              "chain's noise drawn at each step and stored (1,000 validation sequences)",
+    "zhao-cut2-ppo-diffusion-finetune-noise": "CUT-2, the fine-tuning of `zhao-cut2-ppo-diffusion-finetune` acting with "
+                                              "the chain's noise (`acting_noise=1`, stored), exact ratios; 1,000 "
+                                              "validation sequences; stopped at 238k",
+    "zhao-cut2-ppo-diffusion-finetune-exact": "CUT-2, the same acting noise-free (as every other PPO diffusion run), exact "
+                                              "ratios from its first batch; 1,000 validation sequences",
     "zhao2-cut1-ppo-diffusion-transfer-noise": "2 orientations, CUT-1, the fine-tuning of `zhao2-cut1-ppo-diffusion-transfer` "
-                                               "with the chain's noise drawn at each step and stored, annealed to 0 at "
-                                               "0.6M (1,000 validation sequences)",
+                                               "acting with the chain's noise, exact ratios; 1,000 validation sequences; "
+                                               "stopped at 246k",
+    "zhao2-cut2-ppo-diffusion-transfer-exact": "2 orientations, CUT-2, the fine-tuning of `zhao2-cut2-ppo-diffusion-transfer` "
+                                               "with exact ratios from its first batch; 1,000 validation sequences",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
