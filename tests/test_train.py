@@ -210,6 +210,7 @@ def small_problem(agent: str, loss: str):
         "replay.size=5000", "logger.wandb=false", "logger.log_every=10", "progress_bar=false",
         "validation.every_frames=1000000000", "validation.num_sequences=1", "validation.seed=0",
         "agent.channels=[16,16]", "agent.embedding=64", "agent.hidden=64", "agent.critic_hidden=64",
+        "threads=1",  # in-process: 2 threads in each of the 2 test workers made these runs 10 to 17 times slower
     ]
     if loss == "ppo":
         overrides += ["optim.batch_size=32", "loss.epochs=4", "loss.entropy_coeff=0.003", "collector.total_frames=4096"]
