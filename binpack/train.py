@@ -50,7 +50,6 @@ from binpack.rollout import run_episodes
 from binpack.factory import (
     agent_config,
     anneal_learning_rates,
-    frames_per_batch,
     learner_autocast,
     make_advantage,
     make_agent,
