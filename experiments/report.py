@@ -180,6 +180,8 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                                "stopped at 246k",
     "zhao2-cut2-ppo-diffusion-transfer-exact": "2 orientations, CUT-2, the fine-tuning of `zhao2-cut2-ppo-diffusion-transfer` "
                                                "with exact ratios from its first batch; 1,000 validation sequences",
+    "zhao2-rs-ppo-diffusion-transfer-exact": "2 orientations, RS, the fine-tuning of `zhao2-rs-ppo-diffusion-transfer` "
+                                             "with exact ratios from its first batch; 1,000 validation sequences",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
