@@ -141,11 +141,11 @@ ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:
 
 
 def training_curves(file: str, runs: list[tuple[str, str, str, str]], lines: list[tuple[str, str, str]]) -> None:
-    """Validation utilisation (deterministic policy, 200 held-out generated sequences, 1,000 where a run
-    says) and the
-    actor loss against frames of ``runs`` (label, run name pattern, colour, line style) against
-    the previous 40,000-frame agents of the first run pattern (their best validation, a marker at
-    their last frame) and the heuristics' ``lines`` (setting, heuristic, colour)."""
+    """Validation utilisation (deterministic policy, 200 held-out generated sequences, 1,000 where
+    a run says) and the actor loss against frames of ``runs`` (label, run name pattern, colour,
+    line style) against the previous 40,000-frame agents of the first run pattern (their best
+    validation, a marker at their last frame) and the heuristics' ``lines`` (setting, heuristic,
+    colour)."""
     import matplotlib.pyplot as plt
 
     reference = baselines()

@@ -45,7 +45,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-rs-ppo-diffusion-transfer": 500_000, "zhao-cut2-ppo-diffusion-finetune": 500_000,
           "zhao2-cut1-ppo-diffusion-transfer-noise": 600_000, "zhao-cut2-ppo-diffusion-finetune-noise": 500_000,
           "zhao2-cut2-ppo-diffusion-transfer-exact": 600_000, "zhao-cut2-ppo-diffusion-finetune-exact": 500_000,
-          "zhao2-rs-ppo-diffusion-transfer-exact": 500_000}
+          "zhao2-rs-ppo-diffusion-transfer-exact": 500_000, "zhao2-cut1-ppo-diffusion-transfer-exact": 800_000,
+          "zhao-cut2-ppo-diffusion-finetune-full": 600_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -134,8 +135,14 @@ def runs() -> dict[str, list[str]]:
     # scale_ppo_diffusion now
     for name in ("zhao2-cut1-ppo-diffusion-transfer", "zhao-cut2-ppo-diffusion-finetune"):
         table[f"{name}-noise"] = [*table[name], "validation.num_sequences=1000", "agent.diffusion.acting_noise=1.0"]
-    for name in ("zhao2-cut2-ppo-diffusion-transfer", "zhao-cut2-ppo-diffusion-finetune", "zhao2-rs-ppo-diffusion-transfer"):
+    for name in ("zhao2-cut2-ppo-diffusion-transfer", "zhao-cut2-ppo-diffusion-finetune", "zhao2-rs-ppo-diffusion-transfer",
+                 "zhao2-cut1-ppo-diffusion-transfer"):
         table[f"{name}-exact"] = [*table[name], "validation.num_sequences=1000"]
+    # the shipped CUT-2 agent fine-tuned at the configured rates: the third of them was chosen after
+    # the 2-orientation transfer lost a point at its first batch, which was the chain-noise bug
+    table["zhao-cut2-ppo-diffusion-finetune-full"] = [
+        *(o for o in table["zhao-cut2-ppo-diffusion-finetune"] if not o.startswith(("optim.actor_lr", "optim.critic_lr"))),
+        "validation.num_sequences=1000"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():

@@ -371,15 +371,17 @@ class DiffusionLogits(LogitsModule):
         """The chain's noise: draws of standard deviation ``acting_noise`` when sampling;
         otherwise none (the noise-free chain), or with ``record_noise`` the stored draws, zeros
         when there are none."""
-        shape = (n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions)
         if is_random():
             if self.acting_noise == 1.0 and not self.record_noise:
                 return True
-            return torch.randn(shape, device=device).mul_(self.acting_noise)
+            return torch.randn(self.noise_shape(n), device=device).mul_(self.acting_noise)
         if not self.record_noise:
             return False
         stored = td.get("chain_noise", None)
-        return stored if stored is not None else torch.zeros(shape, device=device)
+        return stored if stored is not None else torch.zeros(self.noise_shape(n), device=device)
+
+    def noise_shape(self, n: int) -> tuple[int, int, int]:
+        return n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions
 
     def compute(self, td: TensorDictBase, train: bool = False) -> dict[str, torch.Tensor]:
         observation = self.observe(td)
