@@ -137,6 +137,12 @@ ZHAO_RUNS = [("diffusion, 1 orientation, SAC (shipped on RS)", "zhao-{d}", "tab:
               "black", "--"),
              ("1 or., the same fine-tuning, exact ratios from its first batch", "zhao-{d}-ppo-diffusion-finetune-exact",
               "black", ":"),
+             ("1 or., shipped CUT-2 agent fine-tuned at the configured rates, exact ratios",
+              "zhao-{d}-ppo-diffusion-finetune-full", "tab:orange", ":"),
+             ("2 or., exact-ratio fine-tuning with 8 PPO epochs", "zhao2-{d}-ppo-diffusion-transfer-epochs8",
+              "tab:orange", "--"),
+             ("1 or., the configured-rate fine-tuning with 8 PPO epochs", "zhao-{d}-ppo-diffusion-finetune-epochs8",
+              "tab:brown", ":"),
              ("1 or., critic alone first 300k", "zhao-{d}-critic-first", "tab:cyan", "-")]
 
 
@@ -171,10 +177,12 @@ def training_curves(file: str, runs: list[tuple[str, str, str, str]], lines: lis
         bottom.set(title=f"{dataset.upper()}: actor loss", xlabel="env frames")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
-    for ax in axes[0]:  # each panel names its own runs (the pilots ran on one dataset)
-        ax.legend(fontsize=6)
+    # each column names its own runs (the pilots ran on one dataset), below its panels, off the curves
+    for top, bottom in zip(axes[0], axes[1]):
+        handles, labels = top.get_legend_handles_labels()
+        bottom.legend(handles, labels, fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.16))
     figure.tight_layout()
-    figure.savefig(OUT / file, dpi=120)
+    figure.savefig(OUT / file, dpi=120, bbox_inches="tight")
 
 
 def packings() -> None:

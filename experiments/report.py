@@ -182,6 +182,15 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                                "with exact ratios from its first batch; 1,000 validation sequences",
     "zhao2-rs-ppo-diffusion-transfer-exact": "2 orientations, RS, the fine-tuning of `zhao2-rs-ppo-diffusion-transfer` "
                                              "with exact ratios from its first batch; 1,000 validation sequences",
+    "zhao2-cut1-ppo-diffusion-transfer-exact": "2 orientations, CUT-1, the fine-tuning of `zhao2-cut1-ppo-diffusion-transfer` "
+                                               "with exact ratios from its first batch; 1,000 validation sequences",
+    "zhao-cut2-ppo-diffusion-finetune-full": "CUT-2, the shipped agent fine-tuned at the configured rates (not a third), "
+                                             "annealed to 0 at 0.6M, exact ratios; 1,000 validation sequences; stopped "
+                                             "at 426k",
+    "zhao2-cut1-ppo-diffusion-transfer-epochs8": "2 orientations, CUT-1, `zhao2-cut1-ppo-diffusion-transfer-exact` with 8 "
+                                                 "PPO epochs per batch instead of 4",
+    "zhao-cut2-ppo-diffusion-finetune-epochs8": "CUT-2, `zhao-cut2-ppo-diffusion-finetune-full` with 8 PPO epochs per "
+                                                "batch instead of 4",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)

@@ -46,7 +46,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-cut1-ppo-diffusion-transfer-noise": 600_000, "zhao-cut2-ppo-diffusion-finetune-noise": 500_000,
           "zhao2-cut2-ppo-diffusion-transfer-exact": 600_000, "zhao-cut2-ppo-diffusion-finetune-exact": 500_000,
           "zhao2-rs-ppo-diffusion-transfer-exact": 500_000, "zhao2-cut1-ppo-diffusion-transfer-exact": 800_000,
-          "zhao-cut2-ppo-diffusion-finetune-full": 600_000}
+          "zhao-cut2-ppo-diffusion-finetune-full": 600_000, "zhao2-cut1-ppo-diffusion-transfer-epochs8": 800_000,
+          "zhao-cut2-ppo-diffusion-finetune-epochs8": 600_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -143,6 +144,9 @@ def runs() -> dict[str, list[str]]:
     table["zhao-cut2-ppo-diffusion-finetune-full"] = [
         *(o for o in table["zhao-cut2-ppo-diffusion-finetune"] if not o.startswith(("optim.actor_lr", "optim.critic_lr"))),
         "validation.num_sequences=1000"]
+    # twice the PPO epochs per collected batch (8 passes of 1,024-transition minibatches over 8,192 frames)
+    table["zhao2-cut1-ppo-diffusion-transfer-epochs8"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"], "loss.epochs=8"]
+    table["zhao-cut2-ppo-diffusion-finetune-epochs8"] = [*table["zhao-cut2-ppo-diffusion-finetune-full"], "loss.epochs=8"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():
