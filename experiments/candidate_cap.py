@@ -40,7 +40,8 @@ def best_fit(dataset: str, orientations: int, mode: dict) -> float:
 
 
 def actor_with_cap(path: Path, env):
-    """The checkpoint's actor for ``env``, whose K may differ from the one it was trained with."""
+    """The checkpoint's actor for ``env``, whose K or number of orientations may differ from its own
+    (the networks score each candidate alike; the K-shaped feasibility head is left out)."""
     from binpack.checkpoint import load_checkpoint
     from binpack.factory import agent_dims, build_agent
     from binpack.modules import logits_module_of

@@ -180,7 +180,7 @@ def training_curves(file: str, runs: list[tuple[str, str, str, str]], lines: lis
     # each column names its own runs (the pilots ran on one dataset), below its panels, off the curves
     for top, bottom in zip(axes[0], axes[1]):
         handles, labels = top.get_legend_handles_labels()
-        bottom.legend(handles, labels, fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.16))
+        bottom.legend(handles, labels, fontsize=6, loc="upper center", bbox_to_anchor=(0.5, -0.24))
     figure.tight_layout()
     figure.savefig(OUT / file, dpi=120, bbox_inches="tight")
 

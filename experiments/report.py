@@ -119,6 +119,9 @@ def zhao_table() -> str:
                  "trained chain", "agents"),
                 ("**diffusion actor**, PPO, the shipped CUT-2 agent trained on at a third of the rates, exact ratios",
                  {"cut2": f"{setting}-cut2-ppo-diffusion-finetune-exact"}, "trained chain", "agents"),
+                ("**diffusion actor**, the exact-ratio fine-tuning with 8 PPO epochs per batch instead of 4 (stopped "
+                 "at 0.63M frames)", {"cut1": f"{setting}-cut1-ppo-diffusion-transfer-epochs8"}, "trained chain",
+                 "agents"),
                 ("previous diffusion agents (DDIM 5)", sac, "trained chain", "agents_v1")):
             row = agent_row(f"{label}{suffix}", runs, variant, folder)
             if row:
@@ -188,9 +191,9 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                              "annealed to 0 at 0.6M, exact ratios; 1,000 validation sequences; stopped "
                                              "at 426k",
     "zhao2-cut1-ppo-diffusion-transfer-epochs8": "2 orientations, CUT-1, `zhao2-cut1-ppo-diffusion-transfer-exact` with 8 "
-                                                 "PPO epochs per batch instead of 4",
+                                                 "PPO epochs per batch instead of 4; stopped at 631k",
     "zhao-cut2-ppo-diffusion-finetune-epochs8": "CUT-2, `zhao-cut2-ppo-diffusion-finetune-full` with 8 PPO epochs per "
-                                                "batch instead of 4",
+                                                "batch instead of 4; stopped at 410k",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)

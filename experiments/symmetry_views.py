@@ -67,14 +67,15 @@ class SymmetricLogits(PackingModule):
 
 
 def validation(checkpoint: str, dataset: str, orientations: int, views) -> float:
-    from binpack.checkpoint import agent_from_checkpoint
+    from candidate_cap import actor_with_cap
+
     from binpack.envs import PackingEnv
     from binpack.modules import logits_module_of, make_actor
     from binpack.rollout import run_episodes
 
     env = PackingEnv(batch_size=250, items=dataset, orientations=orientations, support="zhao", seed=7777,
                      action_mode="candidates", num_candidates=64)
-    actor, _ = agent_from_checkpoint(ROOT / checkpoint, env)
+    actor = actor_with_cap(ROOT / checkpoint, env)  # also with 2 orientations, as init_from loads it
     policy = make_actor(SymmetricLogits(logits_module_of(actor), views)).eval() if views else actor
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)
     return sum(r.utilization for r in records) / len(records)

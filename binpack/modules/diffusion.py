@@ -381,6 +381,7 @@ class DiffusionLogits(LogitsModule):
         return stored if stored is not None else torch.zeros(self.noise_shape(n), device=device)
 
     def noise_shape(self, n: int) -> tuple[int, int, int]:
+        """(states, draws per chain, actions): the shape of ``chain_noise`` for ``n`` states."""
         return n, self.noise_draws(self.sampler, self.sample_steps), self.num_actions
 
     def compute(self, td: TensorDictBase, train: bool = False) -> dict[str, torch.Tensor]:
