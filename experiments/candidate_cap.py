@@ -51,7 +51,8 @@ def actor_with_cap(path: Path, env):
     shared = {key: value for key, value in payload["actor"].items() if not key.startswith("mask_predictor.")}
     missing, unexpected = logits_module_of(actor).load_state_dict(shared, strict=False)
     if unexpected or any(not key.startswith("mask_predictor.") for key in missing):
-        raise SystemExit(f"{path}: weights other than the feasibility head do not fit K={env.num_candidates}")
+        raise SystemExit(f"{path}: weights other than the feasibility head do not fit K={env.num_candidates} "
+                         f"with {env.num_orientations} orientations")
     return actor.eval()
 
 

@@ -88,7 +88,7 @@ def main() -> None:
     results = {}
     for checkpoint, dataset, orientations in AGENTS:
         plain = validation(checkpoint, dataset, orientations, None)
-        if orientations == 1 and checkpoint == AGENTS[0][0]:
+        if (checkpoint, dataset, orientations) == AGENTS[0]:
             identity = validation(checkpoint, dataset, orientations, VIEWS[:1])
             if identity != plain:
                 raise SystemExit(f"the identity view gives {identity}, the plain policy {plain}")
