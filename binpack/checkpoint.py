@@ -119,7 +119,7 @@ def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
 
 # the diffusion block's options that change how a trained chain acts, not its networks
 ACTING_OPTIONS = ("sampler", "sample_steps", "eta", "acting_noise", "guidance_scale", "best_of")
-SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed")  # next_candidates: Q critics only
+SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed", "actor_weight")  # next_candidates: Q critics only
 
 
 def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):

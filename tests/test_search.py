@@ -48,18 +48,20 @@ def test_search_is_deterministic_and_independent_of_the_batch():
     assert torch.equal(together, one_by_one)
 
 
-@pytest.mark.parametrize("critic_class", [TwinQCritic, ValueNetwork])
-def test_search_backs_up_reward_and_the_critic_over_probe_items(critic_class):
+@pytest.mark.parametrize("critic_class,actor_weight", [(TwinQCritic, 0.0), (ValueNetwork, 0.0), (ValueNetwork, 0.05)])
+def test_search_backs_up_reward_and_the_critic_over_probe_items(critic_class, actor_weight):
     """The chosen candidate maximises reward + gamma * mean over probes of the critic's value
-    of the afterstate with the probe item (max twin-min Q, or V), recomputed here one candidate
-    at a time from the env's own kernels."""
+    of the afterstate with the probe item (max twin-min Q, or V), plus actor_weight * the
+    actor's log-probability, recomputed here one candidate at a time from the env's own kernels."""
     from binpack.envs.candidates import rank_candidates
     from binpack.envs.geometry import oriented_sizes, place_boxes
 
     env, actor, critic, td = setup(batch=6, critic_class=critic_class)
-    search = CriticLookahead.from_env(env, actor, critic, reward_scale=10.0, gamma=0.5, top_k=16, samples=3)
+    search = CriticLookahead.from_env(env, actor, critic, reward_scale=10.0, gamma=0.5, top_k=16, samples=3,
+                                      actor_weight=actor_weight)
     with torch.no_grad():
         chosen = search(td.clone())["action"]
+        log_p = torch.log_softmax(search.logits.compute(td.clone())["logits"], 1)
         for n in range(td.shape[0]):
             best_value, chosen_value = -float("inf"), None
             for k in range(16):
@@ -84,7 +86,8 @@ def test_search_backs_up_reward_and_the_critic_over_probe_items(critic_class):
                         values.append(float(critic(state)["state_value"]))
                     else:
                         values.append(float(critic.q_values(state).min(1).values[0][valid[0]].max()))
-                value = 10.0 * lx * ly * lz / 1000 + 0.5 * sum(values) / len(values)
+                value = (10.0 * lx * ly * lz / 1000 + 0.5 * sum(values) / len(values)
+                         + actor_weight * float(log_p[n, k]))
                 best_value = max(best_value, value)
                 if k == int(chosen[n]):
                     chosen_value = value
@@ -99,3 +102,19 @@ def test_a_state_value_critic_sees_all_its_candidates_whatever_next_candidates()
         narrow = CriticLookahead.from_env(env, actor, critic, top_k=3, next_candidates=4)(td.clone())["action"]
         full = CriticLookahead.from_env(env, actor, critic, top_k=3)(td.clone())["action"]
     assert torch.equal(narrow, full) and td["action_mask"].gather(1, narrow.unsqueeze(1)).all()
+
+
+def test_a_large_actor_weight_reduces_the_search_to_the_actor():
+    env, actor, critic, td = setup(critic_class=ValueNetwork)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        trusting = CriticLookahead.from_env(env, actor, critic, top_k=4, actor_weight=1e6)(td.clone())["action"]
+        backup_only = CriticLookahead.from_env(env, actor, critic, top_k=4)(td.clone())["action"]
+        greedy = actor(td.clone())["action"]
+
+    def boxes(action):
+        return td["candidates"].gather(1, action.view(-1, 1, 1).expand(-1, 1, 6))
+
+    assert torch.equal(boxes(trusting), boxes(greedy))
+    assert not torch.equal(boxes(backup_only), boxes(greedy))
+    with pytest.raises(ValueError, match="actor_weight"):
+        CriticLookahead.from_env(env, actor, critic, actor_weight=-1.0)

@@ -11,8 +11,10 @@ nowhere (the episode would end). The chosen candidate maximises
 
     reward(a) + gamma * mean over probes of that value,
 
-the critic's own one-step backup with the transition computed instead of predicted. Candidates
-mode only; deterministic (the same decision for a state whatever the batch).
+the critic's own one-step backup with the transition computed instead of predicted, plus
+``actor_weight`` x the actor's log-probability of the candidate (0, the default: the backup alone;
+larger values trust the actor more, and as it grows the search reduces to the actor's own
+choice). Candidates mode only; deterministic (the same decision for a state whatever the batch).
 
 Example:
     >>> import torch
@@ -45,7 +47,8 @@ class CriticLookahead(PackingModule):
     ``critic``: its :class:`~binpack.modules.TwinQCritic` or
     :class:`~binpack.modules.ValueNetwork`; ``item_types`` (T, 3): the sizes
     the source emits; ``support``, ``support_params``: the env's rule; ``reward_scale`` and
-    ``gamma``: those the critic was trained with."""
+    ``gamma``: those the critic was trained with; ``actor_weight`` (>= 0): the weight of the
+    actor's log-probability in the score."""
 
     def __init__(
         self,
@@ -60,8 +63,11 @@ class CriticLookahead(PackingModule):
         samples: int = 4,
         next_candidates: int | None = None,
         seed: int = 0,
+        actor_weight: float = 0.0,
     ) -> None:
         super().__init__()
+        if not actor_weight >= 0:
+            raise ValueError(f"actor_weight must be >= 0, got {actor_weight!r}")
         self.logits = logits_module_of(actor)
         if self.logits.action_mode != "candidates":
             raise ValueError("CriticLookahead needs candidates actions")
@@ -76,6 +82,7 @@ class CriticLookahead(PackingModule):
         side_range = (1, self.logits.max_side or max(self.container))
         self.kernel = FeasibilityKernel(self.container, self.orientations, support, support_params, side_range)
         self.reward_scale, self.gamma, self.top_k = float(reward_scale), float(gamma), top_k
+        self.actor_weight = float(actor_weight)
         self.register_buffer("probes", probe_items(item_types, samples, seed), persistent=False)
         self.in_keys = ["height_map", "items", "action_mask", "candidates"]
         self.out_keys = ["action"]
@@ -116,5 +123,7 @@ class CriticLookahead(PackingModule):
         values = self.next_state_values(after.repeat_interleave(m, 0), self.probes.repeat(n * k, 1))
         volume = (lx * ly * lz).float().view(n, k) / float(torch.tensor(self.container).prod())
         backup = self.reward_scale * volume + self.gamma * values.view(n, k, m).mean(-1)
+        if self.actor_weight:
+            backup = backup + self.actor_weight * torch.log_softmax(logits, 1).gather(1, chosen)
         backup = torch.where(feasible, backup, -torch.inf)
         return {"action": chosen.gather(1, backup.argmax(1, keepdim=True)).squeeze(1)}
