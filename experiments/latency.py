@@ -46,6 +46,13 @@ def entries() -> dict[str, tuple[str, dict, str, dict]]:
     return table
 
 
+def cpu_model() -> str:
+    for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []:
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
+
+
 def main() -> None:
     from binpack.envs import PackingEnv
     from binpack.evaluate import load_policy
@@ -72,7 +79,8 @@ def main() -> None:
             return PackingEnv(batch_size=1, items=str(ROOT / data), container=env_config["container"], **config)
 
         policy = load_policy(str(spec_path) if spec.endswith(".pt") else spec, single_env(), options)
-        measured[key] = decision_latency(policy, single_env, args.decisions)
+        # the host's CPU varies between sessions: each measurement names the one it ran on
+        measured[key] = {**decision_latency(policy, single_env, args.decisions), "cpu": cpu_model()}
         print(f"{key:48s} p50 {measured[key]['decision_ms_p50']:6.2f} ms  p99 {measured[key]['decision_ms_p99']:6.2f} ms",
               flush=True)
     result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),

@@ -1,0 +1,83 @@
+"""Decision-time critic search for the PPO agents: how many candidates, how many probe items?
+
+The PPO agents' critic is a state value V (GAE's), so their search
+(:class:`binpack.modules.search.CriticLookahead`) values each of the actor's ``top_k``
+candidates by reward + gamma x the mean over ``samples`` probe items of V of the afterstate
+with that item, plus ``actor_weight`` x the actor's log-probability of the candidate. Each
+agent is validated on 1,000 generated sequences of its dataset (seed 7777, as
+``validation.num_sequences=1000``; never the test files) acting plainly and with each search
+setting of ``SETTINGS``. Results go to ``results/search_sweep.json``; a setting is chosen for
+the test files (``experiments/evaluate_agents.py``) from these numbers alone.
+
+    python experiments/search_sweep.py [--only zhao2-rs-ppo-diffusion-transfer ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import json
+import tempfile
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+# run (outputs/runs/<run>/best.pt) or shipped checkpoint -> (dataset, orientations)
+AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusion-transfer-exact": ("cut2", 2),
+          "zhao2-cut1-ppo-diffusion-transfer-epochs8": ("cut1", 2), "checkpoints/zhao-cut2.pt": ("cut2", 1)}
+# (top_k, samples, actor_weight); None: the plain policy
+SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3)]
+SEQUENCES = 1000
+
+
+def checkpoint_of(agent: str) -> Path:
+    return ROOT / agent if agent.endswith(".pt") else ROOT / "outputs" / "runs" / agent / "best.pt"
+
+
+def label_of(setting) -> str:
+    top_k, samples, actor_weight = setting
+    return f"top {top_k}, {samples} probes" + (f", actor weight {actor_weight:g}" if actor_weight else "")
+
+
+def validation(agent: str, setting) -> float:
+    from binpack.checkpoint import policy_from_checkpoint
+    from binpack.envs import PackingEnv
+    from binpack.rollout import run_episodes
+
+    dataset, orientations = AGENTS[agent]
+    env = PackingEnv(batch_size=250, items=dataset, orientations=orientations, support="zhao", seed=7777,
+                     action_mode="candidates", num_candidates=64)
+    search = None if setting is None else dict(zip(("top_k", "samples", "actor_weight"), setting))
+    policy = policy_from_checkpoint(checkpoint_of(agent), env, search=search)
+    records, _ = run_episodes(policy, env, SEQUENCES, progress=False)
+    return sum(r.utilization for r in records) / len(records)
+
+
+def main() -> None:
+    from binpack.io import write_atomic
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", nargs="*", choices=list(AGENTS))
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    out = ROOT / "experiments" / "results" / "search_sweep.json"
+    for agent in args.only or AGENTS:
+        if not checkpoint_of(agent).exists():
+            raise SystemExit(f"{checkpoint_of(agent)} is missing: train the run first (experiments/train_all.py)")
+        results = {}
+        for setting in SETTINGS:
+            label = "plain" if setting is None else label_of(setting)
+            results[label] = validation(agent, setting)
+            print(f"{agent} {label}: {100 * results[label]:.2f}%", flush=True)
+        # several processes may sweep different agents: merge with what the file holds now
+        with open(Path(tempfile.gettempdir()) / "binpack-search-sweep.lock", "w") as lock:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            merged = json.loads(out.read_text()) if out.exists() else {}
+            merged[agent] = {"dataset": AGENTS[agent][0], "orientations": AGENTS[agent][1], "sequences": SEQUENCES,
+                             "validation": results}
+            write_atomic(out, json.dumps(merged, indent=2) + "\n")
+
+
+if __name__ == "__main__":
+    main()
