@@ -1,10 +1,12 @@
 """Evaluate the trained agents on the 2,000-sequence test files and ship their checkpoints.
 
-For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/best.pt``):
+For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/best.pt``, and the
+shipped agents' committed exports where their run folders are not here):
 export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/<name>.pt``
 for the six shipped ones (``paper-*``, ``zhao-*``; ``SHIPPED`` names the run of each), then
 evaluate it through the harness with the chain it was trained with, with decision-time critic search
-(:class:`binpack.modules.search.CriticLookahead`) and, for diffusion agents, also DDPM over all
+(:class:`binpack.modules.search.CriticLookahead`; "weighted critic search": the actor's top 5 and its
+log-probability in the score, the PPO agents' setting) and, for diffusion agents, also DDPM over all
 T = 100 steps (the paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``;
 a later call with other ``--variants`` adds to a run's file rather than replacing it.
 
@@ -28,6 +30,11 @@ VARIANTS = {
     "DDPM T=100": {"sampler": "ddpm"},
     "best of 8": {"best_of": 8},
     "critic search": {"search": {"top_k": 3, "samples": 4, "next_candidates": 16}},
+    # the PPO agents' V-backup search at the settings that validated best (experiments/search_sweep.py):
+    # actor weight 0.03 for the 2-orientation RS and CUT-2 agents, 0.1 for the 2-orientation CUT-1
+    # agent and the 1-orientation CUT-2 one
+    "weighted critic search": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.03}},
+    "weighted critic search 0.1": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.1}},
 }
 DIFFUSION_ONLY = ("DDPM T=100", "best of 8")
 
@@ -46,14 +53,19 @@ def main() -> None:
     args = parser.parse_args()
     out = ROOT / "experiments" / "results" / "agents"
     out.mkdir(parents=True, exist_ok=True)
-    for run in sorted((ROOT / "outputs" / "runs").glob("*/best.pt")):
-        name = run.parent.name
+    runs = {path.parent.name: path for path in (ROOT / "outputs" / "runs").glob("*/best.pt")}
+    # a shipped agent whose run folder is not here (trained in an earlier session) is evaluated
+    # from its committed export
+    runs.update({name: None for name, shipped in SHIPPED.items()
+                 if name not in runs and (ROOT / "checkpoints" / f"{shipped}.pt").exists()})
+    for name in sorted(runs):
         if args.only and name not in args.only:
             continue
-        policy = run
+        policy = runs[name]
         if name in SHIPPED:
             policy = ROOT / "checkpoints" / f"{SHIPPED[name]}.pt"
-            export(run, policy)
+            if runs[name] is not None:
+                export(runs[name], policy)
         trained = load_checkpoint(policy)
         dataset = trained["config"]["env"]["dataset"]
         preset = env_preset(dataset)

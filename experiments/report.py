@@ -7,7 +7,7 @@ when present; see ``experiments/latency.py``) and the published figures
 (:mod:`binpack.published`), and rewrites the blocks between ``<!-- table:NAME -->`` and
 ``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper``, ``zhao``,
 ``equal_frames``, ``zhao_pilots`` (validation curves, ``results/curves/*.json``), ``policy_q``
-(``results/policy_q_search.json``) or ``physics``, the latter copied from ``results/physics/table.md``).
+(``results/policy_q_search.json``), ``search_sweep`` (``results/search_sweep.json``) or ``physics``, the latter copied from ``results/physics/table.md``).
 
     python experiments/report.py
 """
@@ -60,11 +60,13 @@ def agent(run: str, variant: str, folder: str = "agents") -> dict | None:
     return json.loads(path.read_text())["variants"].get(variant)
 
 
-def agent_row(label: str, runs: dict[str, str], variant: str, folder: str = "agents") -> str | None:
-    cells = [agent(runs[d], variant, folder) if d in runs else None for d in DATASETS]
+def agent_row(label: str, runs: dict[str, str], variant: str | dict[str, str], folder: str = "agents") -> str | None:
+    """One table row; ``variant`` is one evaluation variant, or one per dataset."""
+    variants = variant if isinstance(variant, dict) else {d: variant for d in DATASETS}
+    cells = [agent(runs[d], variants[d], folder) if d in runs else None for d in DATASETS]
     if all(c is None for c in cells):
         return None
-    keys = [f"{folder}/{runs.get(d)}/{variant}" for d in DATASETS]
+    keys = [f"{folder}/{runs.get(d)}/{variants.get(d)}" for d in DATASETS]
     return f"| {label} | " + " | ".join(cell(c, k) for c, k in zip(cells, keys)) + " |"
 
 
@@ -117,6 +119,17 @@ def zhao_table() -> str:
                 ("**diffusion actor**, the same fine-tuning with exact ratios from its first batch (chosen on 1,000 "
                  "validation sequences)", {d: f"{setting}-{d}-ppo-diffusion-transfer-exact" for d in DATASETS},
                  "trained chain", "agents"),
+                ("**diffusion actor**, PPO, decision-time critic search weighted by the actor (V backup, top 5, "
+                 "4 probes; actor weight 0.03 on RS and CUT-2, 0.1 on CUT-1, chosen on validation) on the RS "
+                 "fine-tuning, the CUT-1 one with 8 epochs and the exact-ratio CUT-2 one",
+                 {"rs": f"{setting}-rs-ppo-diffusion-transfer", "cut1": f"{setting}-cut1-ppo-diffusion-transfer-epochs8",
+                  "cut2": f"{setting}-cut2-ppo-diffusion-transfer-exact"},
+                 {"rs": "weighted critic search", "cut1": "weighted critic search 0.1",
+                  "cut2": "weighted critic search"}, "agents"),
+                ("**diffusion actor**, PPO (the shipped runs), decision-time critic search weighted by the actor "
+                 "(V backup, top 5, 4 probes, actor weight 0.1, chosen on validation)",
+                 {c.split("-")[1]: run for run, c in SHIPPED.items() if c.startswith(f"{setting}-") and "ppo" in run},
+                 "weighted critic search 0.1", "agents"),
                 ("**diffusion actor**, PPO, the shipped CUT-2 agent trained on at a third of the rates, exact ratios",
                  {"cut2": f"{setting}-cut2-ppo-diffusion-finetune-exact"}, "trained chain", "agents"),
                 ("**diffusion actor**, the exact-ratio fine-tuning with 8 PPO epochs per batch instead of 4 (stopped "
@@ -262,6 +275,22 @@ def policy_q_table() -> str:
     return "\n".join(lines) + "\n"
 
 
+def search_sweep_table() -> str:
+    """Validation of the PPO agents with decision-time critic search (V backup) at each setting
+    (``results/search_sweep.json``, ``experiments/search_sweep.py``)."""
+    results = json.loads((RESULTS / "search_sweep.json").read_text())
+    settings = list(next(iter(results.values()))["validation"])
+    lines = ["| agent | setting | " + " | ".join(settings) + " |", "|---|---|" + "---|" * len(settings)]
+    for agent, entry in results.items():
+        name = f"`{agent}`" if agent.endswith(".pt") else f"`{agent}` (best.pt)"
+        plain = entry["validation"]["plain"]
+        cells = [f"{100 * plain:.1f}%"] + [f"{100 * v:.1f}% ({100 * (v - plain):+.1f})"
+                                           for k, v in entry["validation"].items() if k != "plain"]
+        lines.append(f"| {name} | {entry['dataset'].upper().replace('CUT', 'CUT-')}, {entry['orientations']} or. | "
+                     + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main() -> None:
     text = README.read_text()
     physics = RESULTS / "physics" / "table.md"
@@ -272,6 +301,8 @@ def main() -> None:
         tables.append(("physics", physics.read_text()))
     if (RESULTS / "policy_q_search.json").exists():
         tables.append(("policy_q", policy_q_table()))
+    if (RESULTS / "search_sweep.json").exists():
+        tables.append(("search_sweep", search_sweep_table()))
     for name, table in tables:
         pattern = re.compile(rf"(<!-- table:{name} -->\n).*?(<!-- /table:{name} -->)", re.S)
         if not pattern.search(text):

@@ -25,7 +25,8 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 # run (outputs/runs/<run>/best.pt) or shipped checkpoint -> (dataset, orientations)
 AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusion-transfer-exact": ("cut2", 2),
-          "zhao2-cut1-ppo-diffusion-transfer-epochs8": ("cut1", 2), "checkpoints/zhao-cut2.pt": ("cut2", 1)}
+          "zhao2-cut1-ppo-diffusion-transfer-epochs8": ("cut1", 2), "checkpoints/zhao-cut2.pt": ("cut2", 1),
+          "checkpoints/zhao-cut1.pt": ("cut1", 1)}
 # (top_k, samples, actor_weight); None: the plain policy
 SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3)]
 SEQUENCES = 1000
