@@ -7,7 +7,8 @@ when present; see ``experiments/latency.py``) and the published figures
 (:mod:`binpack.published`), and rewrites the blocks between ``<!-- table:NAME -->`` and
 ``<!-- /table:NAME -->`` in ``experiments/README.md`` (``NAME`` = ``paper``, ``zhao``,
 ``equal_frames``, ``zhao_pilots`` (validation curves, ``results/curves/*.json``), ``policy_q``
-(``results/policy_q_search.json``), ``search_sweep`` (``results/search_sweep.json``) or ``physics``, the latter copied from ``results/physics/table.md``).
+(``results/policy_q_search.json``), ``search_sweep`` (``results/search_sweep.json``) or
+``physics``, the latter copied from ``results/physics/table.md``).
 
     python experiments/report.py
 """
