@@ -32,9 +32,10 @@ VARIANTS = {
     "critic search": {"search": {"top_k": 3, "samples": 4, "next_candidates": 16}},
     # the PPO agents' V-backup search at the settings that validated best (experiments/search_sweep.py):
     # actor weight 0.03 for the 2-orientation RS and CUT-2 agents, 0.1 for the 2-orientation CUT-1
-    # agent and the 1-orientation CUT-2 one
+    # agent and the 1-orientation CUT-2 one, 0.3 for the 1-orientation CUT-1 one
     "weighted critic search": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.03}},
     "weighted critic search 0.1": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.1}},
+    "weighted critic search 0.3": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.3}},
 }
 DIFFUSION_ONLY = ("DDPM T=100", "best of 8")
 
