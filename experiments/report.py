@@ -130,8 +130,7 @@ def zhao_table() -> str:
                 ("**diffusion actor**, PPO (the shipped runs), decision-time critic search weighted by the actor "
                  "(V backup, top 5, 4 probes; actor weight 0.3 on CUT-1, 0.1 on CUT-2, chosen on validation)",
                  {c.split("-")[1]: run for run, c in SHIPPED.items() if c.startswith(f"{setting}-") and "ppo" in run},
-                 {"rs": "weighted critic search", "cut1": "weighted critic search 0.3",
-                  "cut2": "weighted critic search 0.1"}, "agents"),
+                 {"cut1": "weighted critic search 0.3", "cut2": "weighted critic search 0.1"}, "agents"),
                 ("**diffusion actor**, PPO, the shipped CUT-2 agent trained on at a third of the rates, exact ratios",
                  {"cut2": f"{setting}-cut2-ppo-diffusion-finetune-exact"}, "trained chain", "agents"),
                 ("**diffusion actor**, the exact-ratio fine-tuning with 8 PPO epochs per batch instead of 4 (stopped "
