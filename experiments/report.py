@@ -278,17 +278,28 @@ def policy_q_table() -> str:
 
 def search_sweep_table() -> str:
     """Validation of the PPO agents with decision-time critic search (V backup) at each setting
-    (``results/search_sweep.json``, ``experiments/search_sweep.py``)."""
+    (``results/search_sweep.json``, ``experiments/search_sweep.py``): one row per setting, one
+    column per agent, the change from the plain agent in brackets."""
     results = json.loads((RESULTS / "search_sweep.json").read_text())
-    settings = list(next(iter(results.values()))["validation"])
-    lines = ["| agent | setting | " + " | ".join(settings) + " |", "|---|---|" + "---|" * len(settings)]
-    for agent, entry in results.items():
+    settings = list(dict.fromkeys(label for entry in results.values() for label in entry["validation"]))
+
+    def header(agent: str, entry: dict) -> str:
         name = f"`{agent}`" if agent.endswith(".pt") else f"`{agent}` (best.pt)"
-        plain = entry["validation"]["plain"]
-        cells = [f"{100 * plain:.1f}%"] + [f"{100 * v:.1f}% ({100 * (v - plain):+.1f})"
-                                           for k, v in entry["validation"].items() if k != "plain"]
-        lines.append(f"| {name} | {entry['dataset'].upper().replace('CUT', 'CUT-')}, {entry['orientations']} or. | "
-                     + " | ".join(cells) + " |")
+        return f"{entry['dataset'].upper().replace('CUT', 'CUT-')}, {entry['orientations']} or.: {name}"
+
+    def cell(entry: dict, setting: str) -> str:
+        validation = entry["validation"]
+        if setting not in validation:
+            return "–"
+        value = validation[setting]
+        if setting == "plain":
+            return f"{100 * value:.1f}%"
+        return f"{100 * value:.1f}% ({100 * (value - validation['plain']):+.1f})"
+
+    lines = ["| setting | " + " | ".join(header(a, e) for a, e in results.items()) + " |",
+             "|---|" + "---|" * len(results)]
+    for setting in settings:
+        lines.append(f"| {setting} | " + " | ".join(cell(e, setting) for e in results.values()) + " |")
     return "\n".join(lines) + "\n"
 
 

@@ -9,7 +9,10 @@ agent is validated on 1,000 generated sequences of its dataset (seed 7777, as
 setting of ``SETTINGS``. Results go to ``results/search_sweep.json``; a setting is chosen for
 the test files (``experiments/evaluate_agents.py``) from these numbers alone.
 
-    python experiments/search_sweep.py [--only zhao2-rs-ppo-diffusion-transfer ...]
+    python experiments/search_sweep.py [--only zhao2-rs-ppo-diffusion-transfer ...] [--rerun]
+
+An agent's settings already in the results file are kept, not run again (a sweep stopped midway
+resumes), unless ``--rerun``.
 """
 
 from __future__ import annotations
@@ -28,7 +31,9 @@ AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusio
           "zhao2-cut1-ppo-diffusion-transfer-epochs8": ("cut1", 2), "checkpoints/zhao-cut2.pt": ("cut2", 1),
           "checkpoints/zhao-cut1.pt": ("cut1", 1)}
 # (top_k, samples, actor_weight); None: the plain policy
-SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3)]
+# (top 3, 2 or 4 probes: the smaller searches, for the 10 ms decision budget on slower CPUs)
+SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3),
+            (3, 4, 0.03), (3, 4, 0.1), (3, 4, 0.3), (3, 2, 0.03), (3, 2, 0.1), (3, 2, 0.3)]
 SEQUENCES = 1000
 
 
@@ -56,28 +61,40 @@ def validation(agent: str, setting) -> float:
 
 
 def main() -> None:
-    from binpack.io import write_atomic
-
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", choices=list(AGENTS))
+    parser.add_argument("--rerun", action="store_true", help="validate every setting again")
     args = parser.parse_args()
     torch.set_num_threads(1)
     out = ROOT / "experiments" / "results" / "search_sweep.json"
     for agent in args.only or AGENTS:
         if not checkpoint_of(agent).exists():
             raise SystemExit(f"{checkpoint_of(agent)} is missing: train the run first (experiments/train_all.py)")
-        results = {}
+        done = set() if args.rerun or not out.exists() else set(
+            json.loads(out.read_text()).get(agent, {}).get("validation", {}))
         for setting in SETTINGS:
             label = "plain" if setting is None else label_of(setting)
-            results[label] = validation(agent, setting)
-            print(f"{agent} {label}: {100 * results[label]:.2f}%", flush=True)
-        # several processes may sweep different agents: merge with what the file holds now
-        with open(Path(tempfile.gettempdir()) / "binpack-search-sweep.lock", "w") as lock:
-            fcntl.flock(lock, fcntl.LOCK_EX)
-            merged = json.loads(out.read_text()) if out.exists() else {}
-            merged[agent] = {"dataset": AGENTS[agent][0], "orientations": AGENTS[agent][1], "sequences": SEQUENCES,
-                             "validation": results}
-            write_atomic(out, json.dumps(merged, indent=2) + "\n")
+            if label not in done:
+                value = validation(agent, setting)
+                print(f"{agent} {label}: {100 * value:.2f}%", flush=True)
+                record(out, agent, label, value)
+
+
+def record(out: Path, agent: str, label: str, value: float) -> None:
+    """Adds one validation to the results file (several processes may sweep different agents:
+    merged with what the file holds now, under a lock)."""
+    from binpack.io import write_atomic
+
+    with open(Path(tempfile.gettempdir()) / "binpack-search-sweep.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        merged = json.loads(out.read_text()) if out.exists() else {}
+        entry = merged.setdefault(agent, {"dataset": AGENTS[agent][0], "orientations": AGENTS[agent][1],
+                                          "sequences": SEQUENCES, "validation": {}})
+        entry["validation"][label] = value
+        # in SETTINGS order, whatever order they were run in
+        order = ["plain" if setting is None else label_of(setting) for setting in SETTINGS]
+        entry["validation"] = {key: entry["validation"][key] for key in order if key in entry["validation"]}
+        write_atomic(out, json.dumps(merged, indent=2) + "\n")
 
 
 if __name__ == "__main__":

@@ -329,6 +329,71 @@ def test_candidate_features_match_the_grid_contact_and_waste():
             assert features[n, k, 5] == pytest.approx(float((zc - footprint).sum()) / (lx * ly * 10), abs=1e-6)
 
 
+def slow_candidate_features(height_map, box, H):
+    """CANDIDATE_FEATURES of one box (x, y, z, lx, ly, lz) on one height map, cell by cell
+    from the definitions (walls at height H); zeros for padding (lx == 0)."""
+    x, y, z, lx, ly, lz = box
+    if lx == 0:
+        return [0.0] * 7
+    L, W = len(height_map), len(height_map[0])
+
+    def column(i, j):
+        return height_map[i][j] if 0 <= i < L and 0 <= j < W else H
+
+    footprint = [height_map[i][j] for i in range(x, x + lx) for j in range(y, y + ly)]
+    bottom = sum(h == z for h in footprint)
+    # each edge's neighbouring column and the one beyond it, outward from the box
+    edges = [((x - 1, j), (x - 2, j)) for j in range(y, y + ly)] + \
+            [((x + lx, j), (x + lx + 1, j)) for j in range(y, y + ly)] + \
+            [((i, y - 1), (i, y - 2)) for i in range(x, x + lx)] + \
+            [((i, y + ly), (i, y + ly + 1)) for i in range(x, x + lx)]
+    sides = sum(min(max(column(*near) - z, 0), lz) for near, _ in edges)
+    wells = sum(max(min(column(*far), z + lz) - column(*near), 0) for near, far in edges)
+    area, faces = lx * ly, lx * ly + 2 * lz * (lx + ly)
+    return [z / H, (z + lz) / H, bottom / area, (bottom + sides) / faces,
+            (bottom + sides) / (2 * (lx * ly + ly * lz + lx * lz)), (area * z - sum(footprint)) / (area * H),
+            wells / (2 * (lx + ly) * H)]
+
+
+def test_candidate_features_golden_wells_and_sides():
+    """Worked by hand: a 2 x 1 x 1 box at (1, 0) on the floor of a 4 x 3 x 4 bin, beside a
+    column of height 3 at (0, 0) and a column of 2 at (1, 1), the rest empty."""
+    hmap = torch.zeros(1, 4, 3, dtype=torch.long)
+    hmap[0, 0, 0], hmap[0, 1, 1] = 3, 2
+    box = torch.tensor([[[1, 0, 0, 2, 1, 1]]])
+    features = candidate_placement_features(hmap, box, (4, 3, 4), max_side=3)[0, 0].tolist()
+    # sides (contact up to lz = 1 per neighbouring column): -x (0, 0) = 3: 1; +x (3, 0) = 0: 0;
+    # -y the wall, twice: 2; +y (1, 1) = 2: 1 and (2, 1) = 0: 0. So 4, plus the 2 bottom cells,
+    # over faces 2 + 2 * 1 * (2 + 1) = 8. wells (min(beyond, top 1) - neighbour): only +x,
+    # (3, 0) = 0 with the wall beyond it: 1, over 2 * (2 + 1) * 4
+    assert features == pytest.approx([0.0, 0.25, 1.0, 6 / 8, 6 / (2 * (2 + 1 + 2)), 0.0, 1 / 24])
+    assert features == pytest.approx(slow_candidate_features(hmap[0].tolist(), box[0, 0].tolist(), 4))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_candidate_features_match_a_cell_by_cell_reference(seed):
+    """Every feature of env candidates and of random in-bounds boxes resting on the map, against
+    :func:`slow_candidate_features`."""
+    env = PackingEnv(batch_size=8, items="rs", action_mode="candidates", num_candidates=32, seed=seed)
+    td = env.reset()
+    for _ in range(4 + 3 * seed):
+        td = env.step(env.rand_action(td))["next"]
+    generator = torch.Generator().manual_seed(seed)
+    lx, ly = (torch.randint(1, 6, (8, 16), generator=generator) for _ in range(2))
+    lz = torch.randint(1, 5, (8, 16), generator=generator)
+    x = (torch.rand(8, 16, generator=generator) * (11 - lx)).long()
+    y = (torch.rand(8, 16, generator=generator) * (11 - ly)).long()
+    hmap = td["height_map"]
+    z = torch.stack([torch.stack([hmap[n, x[n, k]:x[n, k] + lx[n, k], y[n, k]:y[n, k] + ly[n, k]].max()
+                                  for k in range(16)]) for n in range(8)])
+    boxes = torch.cat([td["candidates"], torch.stack([x, y, z, lx, ly, lz], -1)], 1)
+    features = candidate_placement_features(hmap, boxes, env.container, max_side=5)
+    for n in range(8):
+        for k in range(boxes.shape[1]):
+            expected = slow_candidate_features(hmap[n].tolist(), boxes[n, k].tolist(), 10)
+            assert features[n, k].tolist() == pytest.approx(expected, abs=1e-6), (n, k)
+
+
 def test_collected_candidate_features_are_the_networks_own_and_survive_the_replay():
     """The collection env's CandidateFeatures transform writes, on reset (episodes end in this
     CUT-1 rollout) and after every step, exactly what the networks compute from the height map;

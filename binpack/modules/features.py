@@ -59,47 +59,70 @@ CANDIDATE_FEATURES = ("height", "top", "support", "contact", "contact_area", "wa
 PLANES = ("mask", "height", "contact", "waste")
 
 
+_OFFSET_TABLES: dict[tuple[int, int, str], tuple[torch.Tensor, torch.Tensor]] = {}
+
+
+def _offset_table(side: int, row: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """For each footprint (lx, ly), lx, ly in [0, side], at code lx * (side + 1) + ly: the
+    cells :func:`candidate_placement_features` reads, as offsets from the box's corner cell in
+    a height map padded by 2 (row length ``row``), and which of them count. The cells are the
+    footprint (side * side, row-major), then the neighbouring columns along the four edges
+    (-x, +x, -y, +y; side each), then the columns one further out (the same order). Cells that
+    do not count point at the corner cell itself, so every read stays inside the map."""
+    key = (side, row, str(device))
+    if key not in _OFFSET_TABLES:
+        offsets, counts = [], []
+        d = range(side)
+        for lx in range(side + 1):
+            for ly in range(side + 1):
+                cells = [(i * row + j, i < lx and j < ly) for i in d for j in d]
+                for out in (1, 2):  # neighbouring columns, then one further out
+                    cells += [(-out * row + j, j < ly) for j in d]
+                    cells += [((lx - 1 + out) * row + j, j < ly) for j in d]
+                    cells += [(i * row - out, i < lx) for i in d]
+                    cells += [(i * row + ly - 1 + out, i < lx) for i in d]
+                offsets.append([offset if used else 0 for offset, used in cells])
+                counts.append([used for _, used in cells])
+        with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
+            _OFFSET_TABLES[key] = (torch.tensor(offsets, device=device), torch.tensor(counts, device=device))
+    return _OFFSET_TABLES[key]
+
+
 def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Tensor, container: Sequence[int],
                                  max_side: int | None = None):
     """(N, K, len(CANDIDATE_FEATURES)) float features of ``candidates`` (N, K, 6) on
     ``height_map`` (N, L, W); ``max_side`` bounds the candidates' lx and ly (default: the
-    larger of L and W; a tighter bound is faster)."""
+    larger of L and W; a tighter bound is faster).
+
+    Every cell a candidate's features read (its footprint, and two columns out along each
+    edge, walls at height H) comes from one gather through a table of offsets per footprint:
+    the features cost a few dozen ops whatever the batch, which is what a batch-1 decision
+    (and the search's probe states) pays for."""
     n, L, W = height_map.shape
     H = int(container[2])
-    height_map = height_map.long()
     x, y, z, lx, ly, lz = candidates.long().unbind(-1)
     k = candidates.shape[1]
     side = int(max_side or max(L, W))  # a fixed bound, not the data's: no .item() (vmap, compile)
-    d = torch.arange(side, device=height_map.device)
-    rows = (x[..., None, None] + d.view(side, 1)).clamp(max=L - 1)
-    cols = (y[..., None, None] + d.view(1, side)).clamp(max=W - 1)
-    inside = (d.view(side, 1) < lx[..., None, None]) & (d.view(1, side) < ly[..., None, None])
-    cells = height_map.reshape(n, -1).gather(1, (rows * W + cols).reshape(n, -1)).view(n, k, side, side)
-    bottom = ((cells == z[..., None, None]) & inside).sum((-1, -2))
-    under = (cells * inside).sum((-1, -2))
-
-    # the four edges' neighbouring columns and the columns beyond them (padded indices, walls
-    # at height H), gathered at once: (N, K, 2, 4, side)
-    padded = F.pad(height_map, (2, 2, 2, 2), value=H).reshape(n, -1)
-    along_y = (y.unsqueeze(-1) + 2 + d).clamp(max=W + 3)
-    along_x = (x.unsqueeze(-1) + 2 + d).clamp(max=L + 3)
-
-    def edges(offset: int):
-        """offset 0: the neighbouring columns; 1: the columns one further out."""
-        def across(v):
-            return v.unsqueeze(-1).expand(-1, -1, side)
-
-        rows = torch.stack([across(x + 1 - offset), across(x + lx + 2 + offset), along_x, along_x], 2)
-        cols = torch.stack([along_y, along_y, across(y + 1 - offset), across(y + ly + 2 + offset)], 2)
-        return rows.clamp(0, L + 3) * (W + 4) + cols.clamp(0, W + 3)
-
-    index = torch.stack([edges(0), edges(1)], 2)
-    neighbour, beyond = padded.gather(1, index.reshape(n, -1)).view(n, k, 2, 4, side).unbind(2)
-    along = d < torch.stack([ly, ly, lx, lx], -1).unsqueeze(-1)
-    top = (z + lz)[..., None, None]
-    overlap = (neighbour - z[..., None, None]).clamp(min=0).minimum(lz[..., None, None])
-    sides = (overlap * along).sum((-1, -2))
-    wells = ((beyond.minimum(top) - neighbour).clamp(min=0) * along).sum((-1, -2))
+    row = W + 4
+    offsets, counts = _offset_table(side, row, height_map.device)
+    code = lx.clamp(0, side) * (side + 1) + ly.clamp(0, side)
+    # heights fit int16 in any container of sane height: half the cost of int64 per cell
+    small = torch.int16 if H < 2 ** 15 else torch.int64
+    padded = F.pad(height_map.to(small), (2, 2, 2, 2), value=H).reshape(n, -1)
+    corner = (x + 2) * row + (y + 2)
+    index = (corner.unsqueeze(-1) + offsets[code]).clamp(0, padded.shape[1] - 1)
+    values = padded.gather(1, index.reshape(n, -1)).view(n, k, -1)
+    used = counts[code]
+    footprint = side * side
+    cells, inside = values[..., :footprint], used[..., :footprint]
+    neighbour, beyond = values[..., footprint:].view(n, k, 2, -1).unbind(2)
+    along = used[..., footprint:footprint + 4 * side]
+    z_, lz_ = z.to(small).unsqueeze(-1), lz.to(small).unsqueeze(-1)
+    bottom = ((cells == z_) & inside).sum(-1)
+    under = (cells * inside).sum(-1)
+    overlap = (neighbour - z_).clamp(min=0).minimum(lz_)
+    sides = (overlap * along).sum(-1)
+    wells = ((beyond.minimum(z_ + lz_) - neighbour).clamp(min=0) * along).sum(-1)
     area = (lx * ly).clamp(min=1).float()
     faces = (lx * ly + 2 * lz * (lx + ly)).clamp(min=1).float()
     real = (lx > 0).float()

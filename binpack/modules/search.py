@@ -92,25 +92,43 @@ class CriticLookahead(PackingModule):
         return cls(actor, critic, item_types_of(env.source), env.support, env.support_params,
                    env.reward_scale if reward_scale is None else reward_scale, **options)
 
-    def next_state_values(self, height_maps: torch.Tensor, items: torch.Tensor) -> torch.Tensor:
-        """(n,) the critic's value of the state of item ``items[i]`` in ``height_maps[i]``: the
-        max over the env's candidates of the twin-min Q, or V (0 where it fits nowhere)."""
+    def next_state_values(self, height_maps: torch.Tensor) -> torch.Tensor:
+        """(n, m) the critic's value of the state of probe item ``probes[j]`` in
+        ``height_maps[i]``: the max over the env's candidates of the twin-min Q, or V (0 where
+        it fits nowhere)."""
+        with torch.inference_mode():  # the kernel's reused buffers are inference tensors
+            return self._next_state_values(height_maps)
+
+    def _next_state_values(self, height_maps: torch.Tensor) -> torch.Tensor:
         q_critic = hasattr(self.critic, "q_values")
-        sizes = oriented_sizes(items, self.orientations)
-        mask, z = self.kernel(height_maps, sizes)
+        n, m = len(height_maps), len(self.probes)
+        sizes = oriented_sizes(self.probes, self.orientations)
+        # one kernel pass per height map: the window statistics depend on the map only, and the
+        # kernel takes the m probes' O orientations as m * O size rows
+        mask, z = self.kernel.compute(height_maps, sizes.reshape(1, -1, 3).expand(n, -1, -1))
+        shape = (n * m, self.orientations, *self.container[:2])
+        maps = height_maps.repeat_interleave(m, 0)
+        sizes = sizes.repeat(n, 1, 1)
         # V reads the state as it was trained on it: all K candidates
-        features, valid, _ = rank_candidates(mask, z, sizes, height_maps,
+        features, valid, _ = rank_candidates(mask.view(shape), z.view(shape), sizes, maps,
                                              self.next_candidates if q_critic else self.num_candidates)
-        states = TensorDict({"height_map": height_maps, "items": items.unsqueeze(1), "candidates": features,
-                             "action_mask": valid | ~valid.any(1, keepdim=True)}, batch_size=[len(items)])
+        states = TensorDict({"height_map": maps, "items": self.probes.repeat(n, 1).unsqueeze(1), "candidates": features,
+                             "action_mask": valid | ~valid.any(1, keepdim=True)}, batch_size=[n * m])
         if q_critic:
             q = self.critic.q_values(states).min(1).values
             value = q.masked_fill(~valid, -torch.inf).amax(1)
         else:
-            value = self.critic(states)["state_value"].squeeze(-1)
-        return torch.where(valid.any(1), value, 0.0)
+            value = self.critic.compute(states)["state_value"].squeeze(-1)
+        return torch.where(valid.any(1), value, 0.0).view(n, m)
 
     def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
+        # the search acts, it is never differentiated: inference mode skips autograd's
+        # bookkeeping on its many small ops (about a tenth of a decision at batch 1)
+        with torch.inference_mode():
+            action = self._search(td)
+        return {"action": action.clone()}
+
+    def _search(self, td: TensorDictBase) -> torch.Tensor:
         n = td.shape[0]
         logits = self.logits.compute(td)["logits"]
         k = min(self.top_k, logits.shape[1])
@@ -119,11 +137,10 @@ class CriticLookahead(PackingModule):
         box = td["candidates"].long().gather(1, chosen.unsqueeze(-1).expand(-1, -1, 6)).reshape(-1, 6)
         x, y, z, lx, ly, lz = box.unbind(-1)
         after = place_boxes(td["height_map"].long().repeat_interleave(k, 0), x, y, lx, ly, z + lz)
-        m = len(self.probes)
-        values = self.next_state_values(after.repeat_interleave(m, 0), self.probes.repeat(n * k, 1))
+        values = self._next_state_values(after)
         volume = (lx * ly * lz).float().view(n, k) / float(torch.tensor(self.container).prod())
-        backup = self.reward_scale * volume + self.gamma * values.view(n, k, m).mean(-1)
+        backup = self.reward_scale * volume + self.gamma * values.view(n, k, -1).mean(-1)
         if self.actor_weight:
             backup = backup + self.actor_weight * torch.log_softmax(logits, 1).gather(1, chosen)
         backup = torch.where(feasible, backup, -torch.inf)
-        return {"action": chosen.gather(1, backup.argmax(1, keepdim=True)).squeeze(1)}
+        return chosen.gather(1, backup.argmax(1, keepdim=True)).squeeze(1)
