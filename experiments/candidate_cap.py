@@ -30,11 +30,12 @@ AGENT_SEQUENCES = 1000
 
 
 def best_fit(dataset: str, orientations: int, mode: dict) -> float:
-    from binpack.envs import PackingEnv
+    from common import validation_env
+
     from binpack.heuristics import make_heuristic
     from binpack.rollout import run_episodes
 
-    env = PackingEnv(batch_size=300, items=dataset, orientations=orientations, support="zhao", seed=7777, **mode)
+    env = validation_env(dataset, orientations, "zhao", batch_size=300, **mode)
     records, _ = run_episodes(make_heuristic("best_fit", env), env, 300, progress=False)
     return sum(r.utilization for r in records) / len(records)
 
@@ -61,10 +62,9 @@ def agent_run(path: Path, dataset: str, orientations: int, cap: int) -> dict:
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-    from binpack.envs import PackingEnv
+    from common import validation_env
 
-    env = PackingEnv(batch_size=AGENT_SEQUENCES, items=dataset, orientations=orientations, support="zhao",
-                     seed=7777, action_mode="candidates", num_candidates=cap)
+    env = validation_env(dataset, orientations, "zhao", batch_size=AGENT_SEQUENCES, num_candidates=cap)
     actor = actor_with_cap(path, env)
     decisions = binding = 0
     ranks = torch.zeros(cap, dtype=torch.long)

@@ -73,9 +73,9 @@ def baselines() -> dict:
     wanted = [(s, d, h) for s, h, _ in PAPER_LINES + ZHAO_LINES for d in DATASETS]
     if all(f"{s}/{d}/{h}" in result for s, d, h in wanted):
         return result
+    from common import validation_env
     from train_all import ENV_SETTINGS
 
-    from binpack.envs import PackingEnv
     from binpack.heuristics import make_heuristic
     from binpack.io import write_atomic
     from binpack.rollout import run_episodes
@@ -83,8 +83,7 @@ def baselines() -> dict:
     for setting, dataset, name in wanted:
         if f"{setting}/{dataset}/{name}" in result:
             continue
-        env = PackingEnv(batch_size=200, items=dataset, seed=7777, action_mode="candidates", num_candidates=64,
-                         **ENV_SETTINGS[setting])
+        env = validation_env(dataset, batch_size=200, **ENV_SETTINGS[setting])
         records, _ = run_episodes(make_heuristic(name, env), env, 200, progress=False)
         result[f"{setting}/{dataset}/{name}"] = sum(r.utilization for r in records) / len(records)
     write_atomic(path, json.dumps(result, indent=2) + "\n")

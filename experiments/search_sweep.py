@@ -47,13 +47,13 @@ def label_of(setting) -> str:
 
 
 def validation(agent: str, setting) -> float:
+    from common import validation_env
+
     from binpack.checkpoint import policy_from_checkpoint
-    from binpack.envs import PackingEnv
     from binpack.rollout import run_episodes
 
     dataset, orientations = AGENTS[agent]
-    env = PackingEnv(batch_size=250, items=dataset, orientations=orientations, support="zhao", seed=7777,
-                     action_mode="candidates", num_candidates=64)
+    env = validation_env(dataset, orientations, "zhao", batch_size=250)
     search = None if setting is None else dict(zip(("top_k", "samples", "actor_weight"), setting))
     policy = policy_from_checkpoint(checkpoint_of(agent), env, search=search)
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)

@@ -68,13 +68,12 @@ class SymmetricLogits(PackingModule):
 
 def validation(checkpoint: str, dataset: str, orientations: int, views) -> float:
     from candidate_cap import actor_with_cap
+    from common import validation_env
 
-    from binpack.envs import PackingEnv
     from binpack.modules import logits_module_of, make_actor
     from binpack.rollout import run_episodes
 
-    env = PackingEnv(batch_size=250, items=dataset, orientations=orientations, support="zhao", seed=7777,
-                     action_mode="candidates", num_candidates=64)
+    env = validation_env(dataset, orientations, "zhao", batch_size=250)
     actor = actor_with_cap(ROOT / checkpoint, env)  # also with 2 orientations, as init_from loads it
     policy = make_actor(SymmetricLogits(logits_module_of(actor), views)).eval() if views else actor
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)

@@ -20,8 +20,9 @@ def main() -> None:
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from common import validation_env
+
     from binpack.checkpoint import policy_from_checkpoint
-    from binpack.envs import PackingEnv
     from binpack.heuristics import make_heuristic
     from binpack.modules.policy import logits_module_of
 
@@ -29,8 +30,7 @@ def main() -> None:
     parser.add_argument("--runs", nargs="*", default=["paper-rs-teacher", "paper-rs-seed1"])
     args = parser.parse_args()
     for name in args.runs:
-        env = PackingEnv(batch_size=200, items="rs", orientations=6, support="com", seed=7777,
-                         action_mode="candidates", num_candidates=64)
+        env = validation_env("rs", 6, "com", batch_size=200)
         best_fit = make_heuristic("best_fit", env)
         policy = policy_from_checkpoint(ROOT / "outputs" / "runs" / name / "best.pt", env)
         logits = logits_module_of(policy)

@@ -25,8 +25,9 @@ def main() -> None:
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+    from common import validation_env
+
     from binpack.checkpoint import load_checkpoint, policy_from_checkpoint
-    from binpack.envs import PackingEnv
     from binpack.io import write_atomic
     from binpack.rollout import run_episodes
 
@@ -45,8 +46,7 @@ def main() -> None:
         dataset = trained["config"]["env"]["dataset"]
 
         def env(batch_size=args.num):
-            return PackingEnv(batch_size=batch_size, items=dataset, orientations=6, support="com", seed=7777,
-                              action_mode="candidates", num_candidates=64)
+            return validation_env(dataset, 6, "com", batch_size)
 
         def sampling(policy):
             def act(td):
