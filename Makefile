@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench bench-env bench-physics bench-agent bench-profile clean
+.PHONY: install test demo bench bench-env bench-physics bench-agent bench-search bench-profile clean
 
 install: $(STAMP)
 
@@ -22,7 +22,7 @@ test: install
 demo: install
 	$(PY) -m binpack.demo
 
-bench: bench-env bench-physics bench-agent bench-profile
+bench: bench-env bench-physics bench-agent bench-search bench-profile
 
 bench-env: install
 	$(PY) benchmarks/bench_env.py --out benchmarks/results/env.json
@@ -32,6 +32,9 @@ bench-physics: install
 
 bench-agent: install
 	$(PY) benchmarks/bench_agent.py --out benchmarks/results/agent.json
+
+bench-search: install
+	$(PY) benchmarks/bench_search.py --out benchmarks/results/search.json
 
 bench-profile: install
 	$(PY) benchmarks/profile_training.py --out benchmarks/results/profile.json

@@ -36,6 +36,11 @@ VARIANTS = {
     "weighted critic search": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.03}},
     "weighted critic search 0.1": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.1}},
     "weighted critic search 0.3": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.3}},
+    # the smaller searches (top 3 with 4 or 2 probes), for the decision budget on slower CPUs; the
+    # weights that validated best there are the same per agent as at top 5
+    **{f"weighted critic search top 3{probes} {weight}": {"search": {"top_k": 3, "samples": samples,
+                                                                     "actor_weight": weight}}
+       for samples, probes in ((4, ""), (2, ", 2 probes")) for weight in (0.03, 0.1, 0.3)},
 }
 DIFFUSION_ONLY = ("DDPM T=100", "best of 8")
 

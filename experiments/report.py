@@ -96,6 +96,22 @@ def paper_table() -> str:
     return HEADER + "\n".join(rows) + "\n"
 
 
+# the PPO agents the weighted search ran on, and its actor weight per dataset at top 3 (the best
+# validation at 4 and at 2 probes agree: experiments/search_sweep.py)
+SEARCH_RUNS = {"zhao": {"cut1": "zhao-cut1-ppo-diffusion", "cut2": "zhao-cut2-ppo-diffusion-anneal"},
+               "zhao2": {"rs": "zhao2-rs-ppo-diffusion-transfer", "cut1": "zhao2-cut1-ppo-diffusion-transfer-epochs8",
+                         "cut2": "zhao2-cut2-ppo-diffusion-transfer-exact"}}
+SMALL_SEARCH_WEIGHTS = {"zhao": {"cut1": 0.3, "cut2": 0.1}, "zhao2": {"rs": 0.03, "cut1": 0.1, "cut2": 0.03}}
+
+
+def weights_label(weights: dict) -> str:
+    """{"rs": 0.03, "cut1": 0.1, "cut2": 0.03} -> "0.03 on RS and CUT-2, 0.1 on CUT-1"."""
+    datasets = {}
+    for dataset, weight in weights.items():
+        datasets.setdefault(weight, []).append(dataset.upper().replace("CUT", "CUT-"))
+    return ", ".join(f"{weight:g} on {' and '.join(names)}" for weight, names in datasets.items())
+
+
 def zhao_table() -> str:
     rows = []
     for orientations, setting in ((1, "zhao"), (2, "zhao2")):
@@ -131,6 +147,11 @@ def zhao_table() -> str:
                  "(V backup, top 5, 4 probes; actor weight 0.3 on CUT-1, 0.1 on CUT-2, chosen on validation)",
                  {c.split("-")[1]: run for run, c in SHIPPED.items() if c.startswith(f"{setting}-") and "ppo" in run},
                  {"cut1": "weighted critic search 0.3", "cut2": "weighted critic search 0.1"}, "agents"),
+                *[(f"**diffusion actor**, PPO, the same agents' weighted search with top 3, {probes} probes (actor "
+                   f"weight {weights_label(SMALL_SEARCH_WEIGHTS[setting])}, chosen on validation)", SEARCH_RUNS[setting],
+                   {d: f"weighted critic search top 3{suffix} {w}" for d, w in SMALL_SEARCH_WEIGHTS[setting].items()},
+                   "agents")
+                  for probes, suffix in ((4, ""), (2, ", 2 probes"))],
                 ("**diffusion actor**, PPO, the shipped CUT-2 agent trained on at a third of the rates, exact ratios",
                  {"cut2": f"{setting}-cut2-ppo-diffusion-finetune-exact"}, "trained chain", "agents"),
                 ("**diffusion actor**, the exact-ratio fine-tuning with 8 PPO epochs per batch instead of 4 (stopped "
