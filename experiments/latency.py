@@ -83,9 +83,11 @@ def main() -> None:
         measured[key] = {**decision_latency(policy, single_env, args.decisions), "cpu": cpu_model()}
         print(f"{key:48s} p50 {measured[key]['decision_ms_p50']:6.2f} ms  p99 {measured[key]['decision_ms_p99']:6.2f} ms",
               flush=True)
-    result = {"machine": {"platform": platform.platform(), "cpus": os.cpu_count(),
-                          "load_average_1min_before_end": os.getloadavg()[0]},
-              "decisions": args.decisions, "latency": measured}
+    machine = {"platform": platform.platform(), "cpus": os.cpu_count(),
+               "load_average_1min_before_end": os.getloadavg()[0]}
+    if args.only and args.out.exists():  # a partial pass: the header stays the full pass's
+        machine = json.loads(args.out.read_text())["machine"]
+    result = {"machine": machine, "decisions": args.decisions, "latency": measured}
     write_atomic(args.out, json.dumps(result, indent=2) + "\n")
     print(f"wrote {args.out.relative_to(ROOT)}")
 

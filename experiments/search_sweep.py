@@ -11,8 +11,8 @@ the test files (``experiments/evaluate_agents.py``) from these numbers alone.
 
     python experiments/search_sweep.py [--only zhao2-rs-ppo-diffusion-transfer ...] [--rerun]
 
-An agent's settings already in the results file are kept, not run again (a sweep stopped midway
-resumes), unless ``--rerun``.
+An agent's settings already in the results file (validated on as many sequences) are kept, not
+run again (a sweep stopped midway resumes), unless ``--rerun``.
 """
 
 from __future__ import annotations
@@ -70,8 +70,10 @@ def main() -> None:
     for agent in args.only or AGENTS:
         if not checkpoint_of(agent).exists():
             raise SystemExit(f"{checkpoint_of(agent)} is missing: train the run first (experiments/train_all.py)")
-        done = set() if args.rerun or not out.exists() else set(
-            json.loads(out.read_text()).get(agent, {}).get("validation", {}))
+        earlier = json.loads(out.read_text()).get(agent, {}) if out.exists() else {}
+        # resume only what was validated the same way
+        same = not args.rerun and earlier.get("sequences") == SEQUENCES
+        done = set(earlier.get("validation", {})) if same else set()
         for setting in SETTINGS:
             label = "plain" if setting is None else label_of(setting)
             if label not in done:
@@ -88,8 +90,10 @@ def record(out: Path, agent: str, label: str, value: float) -> None:
     with open(Path(tempfile.gettempdir()) / "binpack-search-sweep.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         merged = json.loads(out.read_text()) if out.exists() else {}
-        entry = merged.setdefault(agent, {"dataset": AGENTS[agent][0], "orientations": AGENTS[agent][1],
-                                          "sequences": SEQUENCES, "validation": {}})
+        entry = merged.setdefault(agent, {"validation": {}})
+        if entry.get("sequences") != SEQUENCES:  # validated another way: those numbers go
+            entry["validation"] = {}
+        entry.update(dataset=AGENTS[agent][0], orientations=AGENTS[agent][1], sequences=SEQUENCES)
         entry["validation"][label] = value
         # in SETTINGS order, whatever order they were run in
         order = ["plain" if setting is None else label_of(setting) for setting in SETTINGS]

@@ -394,6 +394,34 @@ def test_candidate_features_match_a_cell_by_cell_reference(seed):
             assert features[n, k].tolist() == pytest.approx(expected, abs=1e-6), (n, k)
 
 
+@pytest.mark.parametrize("container,joint", [((6, 9, 7), True), ((9, 6, 40000), True), ((6, 9, 7), False)])
+def test_candidate_features_on_any_grid_and_height(container, joint, monkeypatch):
+    """Non-square maps, a container too tall for the int16 path, and the per-axis cell tables of
+    large footprints: random maps and random in-bounds boxes resting on them, against
+    :func:`slow_candidate_features`."""
+    from binpack.modules import features as module
+
+    monkeypatch.setattr(module, "_CELL_TABLES", {})
+    if not joint:
+        monkeypatch.setattr(module, "JOINT_TABLE_LIMIT", 0)
+    L, W, H = container
+    generator = torch.Generator().manual_seed(L)
+    hmap = torch.randint(0, H // 2, (4, L, W), generator=generator)
+    lx, ly = (torch.randint(1, 5, (4, 24), generator=generator) for _ in range(2))
+    lz = torch.randint(1, H // 2, (4, 24), generator=generator)
+    x = (torch.rand(4, 24, generator=generator) * (L + 1 - lx)).long()
+    y = (torch.rand(4, 24, generator=generator) * (W + 1 - ly)).long()
+    z = torch.stack([torch.stack([hmap[n, x[n, k]:x[n, k] + lx[n, k], y[n, k]:y[n, k] + ly[n, k]].max()
+                                  for k in range(24)]) for n in range(4)])
+    boxes = torch.stack([x, y, z, lx, ly, lz], -1)
+    boxes[:, -1] = 0  # padding
+    features = candidate_placement_features(hmap, boxes, container, max_side=4)
+    for n in range(4):
+        for k in range(24):
+            expected = slow_candidate_features(hmap[n].tolist(), boxes[n, k].tolist(), H)
+            assert features[n, k].tolist() == pytest.approx(expected, abs=1e-6), (n, k)
+
+
 def test_collected_candidate_features_are_the_networks_own_and_survive_the_replay():
     """The collection env's CandidateFeatures transform writes, on reset (episodes end in this
     CUT-1 rollout) and after every step, exactly what the networks compute from the height map;

@@ -118,3 +118,19 @@ def test_a_large_actor_weight_reduces_the_search_to_the_actor():
     assert not torch.equal(boxes(backup_only), boxes(greedy))
     with pytest.raises(ValueError, match="actor_weight"):
         CriticLookahead.from_env(env, actor, critic, actor_weight=-1.0)
+
+
+def test_the_search_leaves_no_inference_tensors_behind():
+    """The search runs in inference mode; its action, its public next_state_values and its
+    kernel (whose reused buffers it created in inference mode) serve ordinary code afterwards."""
+    env, actor, critic, td = setup(batch=1, critic_class=ValueNetwork)
+    search = CriticLookahead.from_env(env, actor, critic, top_k=1, samples=2)
+    action = search(td.clone())["action"]
+    assert not action.is_inference()
+    action += 0  # in place, outside inference mode
+    values = search.next_state_values(td["height_map"])
+    assert values.shape == (1, 2) and not values.is_inference()
+    # the same number of maps as the search's own kernel call (1 state x top 1): its buffers again
+    sizes = torch.tensor([[[2, 2, 2]] * 12])
+    mask, z = search.kernel(td["height_map"], sizes)
+    assert mask.shape == (1, 12, 10, 10)

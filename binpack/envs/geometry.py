@@ -471,7 +471,10 @@ class _Workspace:
     def __call__(self, name: str, shape: tuple, dtype: torch.dtype) -> torch.Tensor:
         buffer = self.buffers.get(name)
         if buffer is None or buffer.shape != shape or buffer.dtype != dtype:
-            buffer = torch.empty(shape, dtype=dtype, device=self.device)
+            # a normal tensor even when first needed in inference mode: it is written in place
+            # by later calls, in or out of inference mode
+            with torch.inference_mode(False):
+                buffer = torch.empty(shape, dtype=dtype, device=self.device)
             self.buffers[name] = buffer
         return buffer
 

@@ -59,33 +59,41 @@ CANDIDATE_FEATURES = ("height", "top", "support", "contact", "contact_area", "wa
 PLANES = ("mask", "height", "contact", "waste")
 
 
-_OFFSET_TABLES: dict[tuple[int, int, str], tuple[torch.Tensor, torch.Tensor]] = {}
+_CELL_TABLES: dict[tuple[int, int, str], tuple[torch.Tensor, ...]] = {}
+JOINT_TABLE_LIMIT = 1 << 22  # entries: footprints up to 25 x 25 look their cells up in one table
 
 
-def _offset_table(side: int, row: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
-    """For each footprint (lx, ly), lx, ly in [0, side], at code lx * (side + 1) + ly: the
-    cells :func:`candidate_placement_features` reads, as offsets from the box's corner cell in
-    a height map padded by 2 (row length ``row``), and which of them count. The cells are the
-    footprint (side * side, row-major), then the neighbouring columns along the four edges
-    (-x, +x, -y, +y; side each), then the columns one further out (the same order). Cells that
-    do not count point at the corner cell itself, so every read stays inside the map."""
+def _cell_tables(side: int, row: int, device: torch.device) -> tuple[torch.Tensor, ...]:
+    """Which cells :func:`candidate_placement_features` reads around a box, in a height map padded
+    by 2 (row length ``row``): the footprint (side * side, row-major), then the neighbouring
+    columns along the four edges (-x, +x, -y, +y; side each), then the columns one further out
+    (the same order). Cell e of a box (x, y, lx, ly) is at ``(x + 2) * row + y + 2 +
+    shift_x[lx, e] + shift_y[ly, e]`` and counts when ``count_x[lx, e] & count_y[ly, e]``
+    (tables over lx, ly in [0, side]). Where small enough, also the two sums over every (lx, ly)
+    at once, indexed by lx * (side + 1) + ly: one lookup instead of two (1.6 times faster at
+    batch 512 in one measurement)."""
     key = (side, row, str(device))
-    if key not in _OFFSET_TABLES:
-        offsets, counts = [], []
+    if key not in _CELL_TABLES:
         d = range(side)
-        for lx in range(side + 1):
-            for ly in range(side + 1):
-                cells = [(i * row + j, i < lx and j < ly) for i in d for j in d]
-                for out in (1, 2):  # neighbouring columns, then one further out
-                    cells += [(-out * row + j, j < ly) for j in d]
-                    cells += [((lx - 1 + out) * row + j, j < ly) for j in d]
-                    cells += [(i * row - out, i < lx) for i in d]
-                    cells += [(i * row + ly - 1 + out, i < lx) for i in d]
-                offsets.append([offset if used else 0 for offset, used in cells])
-                counts.append([used for _, used in cells])
+        cells = [(a * row, b, a, b) for a in d for b in d]  # (row part, column part, i, j)
+        for out in (1, 2):  # neighbouring columns, then one further out; None: past the far side
+            cells += [(-out * row, b, -1, b) for b in d]
+            cells += [(None, b, -1, b) for b in d]
+            cells += [(a * row, -out, a, -1) for a in d]
+            cells += [(a * row, None, a, -1) for a in d]
+        sizes = torch.arange(side + 1).view(-1, 1)
+        out = torch.tensor([1 if e < side * side + 4 * side else 2 for e in range(len(cells))])
+        row_part, col_part, i, j = (torch.tensor([0 if v is None else v for v in column]) for column in zip(*cells))
+        far_x = torch.tensor([r is None for r, _, _, _ in cells])
+        far_y = torch.tensor([c is None for _, c, _, _ in cells])
+        tables = (torch.where(far_x, (sizes - 1 + out) * row, row_part), torch.where(far_y, sizes - 1 + out, col_part),
+                  i < sizes, j < sizes)
+        if (side + 1) ** 2 * len(cells) <= JOINT_TABLE_LIMIT:
+            shift_x, shift_y, count_x, count_y = tables
+            tables += ((shift_x[:, None] + shift_y[None]).flatten(0, 1), (count_x[:, None] & count_y[None]).flatten(0, 1))
         with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
-            _OFFSET_TABLES[key] = (torch.tensor(offsets, device=device), torch.tensor(counts, device=device))
-    return _OFFSET_TABLES[key]
+            _CELL_TABLES[key] = tuple(table.to(device) for table in tables)
+    return _CELL_TABLES[key]
 
 
 def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Tensor, container: Sequence[int],
@@ -94,25 +102,30 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
     ``height_map`` (N, L, W); ``max_side`` bounds the candidates' lx and ly (default: the
     larger of L and W; a tighter bound is faster).
 
-    Every cell a candidate's features read (its footprint, and two columns out along each
-    edge, walls at height H) comes from one gather through a table of offsets per footprint:
-    the features cost a few dozen ops whatever the batch, which is what a batch-1 decision
-    (and the search's probe states) pays for."""
+    Boxes must lie in the map with lx, ly <= ``max_side`` (the env's candidates do). Every cell a
+    candidate's features read (its footprint, and two columns out along each edge, walls at
+    height H) comes from one gather (:func:`_cell_plan`): the features cost a few dozen ops
+    whatever the batch, which is what a batch-1 decision (and the search's probe states) pays for."""
     n, L, W = height_map.shape
     H = int(container[2])
     x, y, z, lx, ly, lz = candidates.long().unbind(-1)
     k = candidates.shape[1]
     side = int(max_side or max(L, W))  # a fixed bound, not the data's: no .item() (vmap, compile)
     row = W + 4
-    offsets, counts = _offset_table(side, row, height_map.device)
-    code = lx.clamp(0, side) * (side + 1) + ly.clamp(0, side)
-    # heights fit int16 in any container of sane height: half the cost of int64 per cell
-    small = torch.int16 if H < 2 ** 15 else torch.int64
+    tables = _cell_tables(side, row, height_map.device)
+    # heights fit int16 in any container of sane height (z + lz <= 2H < 2^15): half the cost of
+    # int64 per cell
+    small = torch.int16 if H < 2 ** 14 else torch.int64
     padded = F.pad(height_map.to(small), (2, 2, 2, 2), value=H).reshape(n, -1)
-    corner = (x + 2) * row + (y + 2)
-    index = (corner.unsqueeze(-1) + offsets[code]).clamp(0, padded.shape[1] - 1)
-    values = padded.gather(1, index.reshape(n, -1)).view(n, k, -1)
-    used = counts[code]
+    a, b = lx.clamp(0, side), ly.clamp(0, side)
+    if len(tables) == 6:
+        code = a * (side + 1) + b
+        shift, used = tables[4][code], tables[5][code]
+    else:
+        shift, used = tables[0][a] + tables[1][b], tables[2][a] & tables[3][b]
+    index = ((x + 2) * row + (y + 2)).unsqueeze(-1) + shift
+    # cells that do not count (past lx or ly) may lie anywhere: read inside the map, then masked
+    values = padded.gather(1, index.clamp(0, padded.shape[1] - 1).reshape(n, -1)).view(n, k, -1)
     footprint = side * side
     cells, inside = values[..., :footprint], used[..., :footprint]
     neighbour, beyond = values[..., footprint:].view(n, k, 2, -1).unbind(2)

@@ -96,8 +96,9 @@ class CriticLookahead(PackingModule):
         """(n, m) the critic's value of the state of probe item ``probes[j]`` in
         ``height_maps[i]``: the max over the env's candidates of the twin-min Q, or V (0 where
         it fits nowhere)."""
-        with torch.inference_mode():  # the kernel's reused buffers are inference tensors
-            return self._next_state_values(height_maps)
+        with torch.inference_mode():
+            values = self._next_state_values(height_maps)
+        return values.clone()  # a normal tensor, outside inference mode
 
     def _next_state_values(self, height_maps: torch.Tensor) -> torch.Tensor:
         q_critic = hasattr(self.critic, "q_values")
