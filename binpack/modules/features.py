@@ -104,7 +104,7 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
 
     Boxes must lie in the map with lx, ly <= ``max_side`` (the env's candidates do). Every cell a
     candidate's features read (its footprint, and two columns out along each edge, walls at
-    height H) comes from one gather (:func:`_cell_plan`): the features cost a few dozen ops
+    height H) comes from one gather (:func:`_cell_tables`): the features cost a few dozen ops
     whatever the batch, which is what a batch-1 decision (and the search's probe states) pays for."""
     n, L, W = height_map.shape
     H = int(container[2])
