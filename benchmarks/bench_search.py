@@ -64,6 +64,7 @@ def measure(tree: Path, checkpoint: Path, setting, decisions: int) -> dict:
 
 def main() -> None:
     from binpack.io import write_atomic
+    from binpack.rollout import cpu_model
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--baseline", type=Path, help="a checkout of earlier code to compare against")
@@ -88,9 +89,7 @@ def main() -> None:
              "decision_ms_p99": statistics.median(r["decision_ms_p99"] for r in results),
              "decision_ms_p99_max": max(r["decision_ms_p99"] for r in results), "rounds": len(results)}
             for (name, agent, setting), results in samples.items()]
-    cpu = next((line.split(":", 1)[1].strip() for line in Path("/proc/cpuinfo").read_text().splitlines()
-                if line.startswith("model name")), platform.processor()) if Path("/proc/cpuinfo").exists() else ""
-    payload = {"machine": {"cpu": cpu, "python": platform.python_version()}, "decisions": args.decisions,
+    payload = {"machine": {"cpu": cpu_model(), "python": platform.python_version()}, "decisions": args.decisions,
                "baseline": str(args.baseline) if args.baseline else None, "rows": rows}
     write_atomic(args.out, json.dumps(payload, indent=2) + "\n")
 

@@ -3,7 +3,8 @@
 The library part of evaluation (:mod:`binpack.evaluate` is the command line around it, and
 ``binpack.train`` validates through it): :func:`run_episodes` plays each sequence of an env's
 item source once with the policy's deterministic action, :func:`decision_latency` times single
-decisions, :func:`summarize` turns the :class:`EpisodeRecord` list into the summary's numbers.
+decisions (:func:`cpu_model` names the CPU they ran on), :func:`summarize` turns the
+:class:`EpisodeRecord` list into the summary's numbers.
 
 Example:
     >>> from binpack.envs import PackingEnv
@@ -19,9 +20,11 @@ Example:
 from __future__ import annotations
 
 import math
+import platform
 import statistics
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import torch
@@ -153,6 +156,16 @@ def decision_latency(
         "decision_ms_mean": statistics.fmean(times_ms),
         "decisions": len(times_ms),
     }
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; elsewhere what :mod:`platform` knows): latencies
+    are only comparable on one CPU model."""
+    cpuinfo = Path("/proc/cpuinfo")
+    for line in cpuinfo.read_text().splitlines() if cpuinfo.exists() else []:
+        if line.startswith("model name"):
+            return line.split(":", 1)[1].strip()
+    return platform.processor() or platform.machine()
 
 
 def _quantile(sorted_values: list[float], q: float) -> float:

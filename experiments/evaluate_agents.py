@@ -30,14 +30,12 @@ VARIANTS = {
     "DDPM T=100": {"sampler": "ddpm"},
     "best of 8": {"best_of": 8},
     "critic search": {"search": {"top_k": 3, "samples": 4, "next_candidates": 16}},
-    # the PPO agents' V-backup search at the settings that validated best (experiments/search_sweep.py):
-    # actor weight 0.03 for the 2-orientation RS and CUT-2 agents, 0.1 for the 2-orientation CUT-1
-    # agent and the 1-orientation CUT-2 one, 0.3 for the 1-orientation CUT-1 one
+    # the PPO agents' V-backup search at the settings that validated best (experiments/search_sweep.py;
+    # which actor weight each agent takes: SEARCH_WEIGHTS in experiments/report.py)
     "weighted critic search": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.03}},
     "weighted critic search 0.1": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.1}},
     "weighted critic search 0.3": {"search": {"top_k": 5, "samples": 4, "actor_weight": 0.3}},
-    # the smaller searches (top 3 with 4 or 2 probes), for the decision budget on slower CPUs; the
-    # weights that validated best there are the same per agent as at top 5
+    # the smaller searches (top 3 with 4 or 2 probes), for the decision budget on slower CPUs
     **{f"weighted critic search top 3{probes} {weight}": {"search": {"top_k": 3, "samples": samples,
                                                                      "actor_weight": weight}}
        for samples, probes in ((4, ""), (2, ", 2 probes")) for weight in (0.03, 0.1, 0.3)},

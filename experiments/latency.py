@@ -46,18 +46,11 @@ def entries() -> dict[str, tuple[str, dict, str, dict]]:
     return table
 
 
-def cpu_model() -> str:
-    for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else []:
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
-
-
 def main() -> None:
     from binpack.envs import PackingEnv
     from binpack.evaluate import load_policy
     from binpack.io import write_atomic
-    from binpack.rollout import decision_latency
+    from binpack.rollout import cpu_model, decision_latency
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--decisions", type=int, default=300)

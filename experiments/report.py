@@ -21,7 +21,7 @@ from pathlib import Path
 
 from binpack.io import write_atomic
 from binpack.published import DATASETS, TABLE_III, ZHAO_2021
-from evaluate_agents import SHIPPED
+from evaluate_agents import SHIPPED, VARIANTS
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "experiments" / "results"
@@ -96,12 +96,19 @@ def paper_table() -> str:
     return HEADER + "\n".join(rows) + "\n"
 
 
-# the PPO agents the weighted search ran on, and its actor weight per dataset at top 3 (the best
-# validation at 4 and at 2 probes agree: experiments/search_sweep.py)
+# the PPO agents the weighted search ran on (the shipped 1-orientation ones; with 2 orientations the
+# RS fine-tuning, the CUT-1 one with 8 epochs and the exact-ratio CUT-2 one), and each one's actor
+# weight: the best validation, the same at every top_k and probe count (experiments/search_sweep.py)
 SEARCH_RUNS = {"zhao": {"cut1": "zhao-cut1-ppo-diffusion", "cut2": "zhao-cut2-ppo-diffusion-anneal"},
                "zhao2": {"rs": "zhao2-rs-ppo-diffusion-transfer", "cut1": "zhao2-cut1-ppo-diffusion-transfer-epochs8",
                          "cut2": "zhao2-cut2-ppo-diffusion-transfer-exact"}}
-SMALL_SEARCH_WEIGHTS = {"zhao": {"cut1": 0.3, "cut2": 0.1}, "zhao2": {"rs": 0.03, "cut1": 0.1, "cut2": 0.03}}
+SEARCH_WEIGHTS = {"zhao": {"cut1": 0.3, "cut2": 0.1}, "zhao2": {"rs": 0.03, "cut1": 0.1, "cut2": 0.03}}
+
+
+def search_variant(top_k: int, samples: int, actor_weight: float) -> str:
+    """The name of that weighted search among ``evaluate_agents.VARIANTS``."""
+    wanted = {"search": {"top_k": top_k, "samples": samples, "actor_weight": actor_weight}}
+    return next(name for name, options in VARIANTS.items() if options == wanted)
 
 
 def weights_label(weights: dict) -> str:
@@ -136,22 +143,11 @@ def zhao_table() -> str:
                 ("**diffusion actor**, the same fine-tuning with exact ratios from its first batch (chosen on 1,000 "
                  "validation sequences)", {d: f"{setting}-{d}-ppo-diffusion-transfer-exact" for d in DATASETS},
                  "trained chain", "agents"),
-                ("**diffusion actor**, PPO, decision-time critic search weighted by the actor (V backup, top 5, "
-                 "4 probes; actor weight 0.03 on RS and CUT-2, 0.1 on CUT-1, chosen on validation) on the RS "
-                 "fine-tuning, the CUT-1 one with 8 epochs and the exact-ratio CUT-2 one",
-                 {"rs": f"{setting}-rs-ppo-diffusion-transfer", "cut1": f"{setting}-cut1-ppo-diffusion-transfer-epochs8",
-                  "cut2": f"{setting}-cut2-ppo-diffusion-transfer-exact"},
-                 {"rs": "weighted critic search", "cut1": "weighted critic search 0.1",
-                  "cut2": "weighted critic search"}, "agents"),
-                ("**diffusion actor**, PPO (the shipped runs), decision-time critic search weighted by the actor "
-                 "(V backup, top 5, 4 probes; actor weight 0.3 on CUT-1, 0.1 on CUT-2, chosen on validation)",
-                 {c.split("-")[1]: run for run, c in SHIPPED.items() if c.startswith(f"{setting}-") and "ppo" in run},
-                 {"cut1": "weighted critic search 0.3", "cut2": "weighted critic search 0.1"}, "agents"),
-                *[(f"**diffusion actor**, PPO, the same agents' weighted search with top 3, {probes} probes (actor "
-                   f"weight {weights_label(SMALL_SEARCH_WEIGHTS[setting])}, chosen on validation)", SEARCH_RUNS[setting],
-                   {d: f"weighted critic search top 3{suffix} {w}" for d, w in SMALL_SEARCH_WEIGHTS[setting].items()},
-                   "agents")
-                  for probes, suffix in ((4, ""), (2, ", 2 probes"))],
+                *[("**diffusion actor**, PPO, decision-time critic search weighted by the actor (V backup, "
+                   f"top {top_k}, {samples} probes; actor weight {weights_label(SEARCH_WEIGHTS[setting])}, chosen "
+                   "on validation)", SEARCH_RUNS[setting],
+                   {d: search_variant(top_k, samples, w) for d, w in SEARCH_WEIGHTS[setting].items()}, "agents")
+                  for top_k, samples in ((5, 4), (3, 4), (3, 2))],
                 ("**diffusion actor**, PPO, the shipped CUT-2 agent trained on at a third of the rates, exact ratios",
                  {"cut2": f"{setting}-cut2-ppo-diffusion-finetune-exact"}, "trained chain", "agents"),
                 ("**diffusion actor**, the exact-ratio fine-tuning with 8 PPO epochs per batch instead of 4 (stopped "
