@@ -6,8 +6,9 @@ export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/
 for the six shipped ones (``paper-*``, ``zhao-*``; ``SHIPPED`` names the run of each), then
 evaluate it through the harness with the chain it was trained with, with decision-time critic search
 (:class:`binpack.modules.search.CriticLookahead`; "weighted critic search": the actor's top 5 and its
-log-probability in the score, the PPO agents' setting) and, for diffusion agents, also DDPM over all
-T = 100 steps (the paper's sampler) and with critic best-of-8. Results: ``experiments/results/agents/*.json``;
+log-probability in the score, the PPO agents' setting, run by default on PPO agents only) and,
+for diffusion agents, also DDPM over all T = 100 steps (the paper's sampler) and with critic
+best-of-8. Results: ``experiments/results/agents/*.json``;
 a later call with other ``--variants`` adds to a run's file rather than replacing it.
 
     python experiments/evaluate_agents.py [--only paper-rs ...] [--num 2000] [--variants "DDPM T=100" ...]
@@ -53,7 +54,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
     parser.add_argument("--num", type=int, default=2000)
-    parser.add_argument("--variants", nargs="*", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--variants", nargs="*", choices=list(VARIANTS),
+                        help="default: every variant that applies to the agent (the weighted searches to PPO agents)")
     args = parser.parse_args()
     out = ROOT / "experiments" / "results" / "agents"
     out.mkdir(parents=True, exist_ok=True)
@@ -74,7 +76,10 @@ def main() -> None:
         dataset = trained["config"]["env"]["dataset"]
         preset = env_preset(dataset)
         env = trained_env(env_kwargs(preset), str(policy))
-        chosen = [v for v in args.variants if trained["agent"]["name"] == "diffusion" or v not in DIFFUSION_ONLY]
+        ppo = trained["config"].get("loss", {}).get("name") == "ppo"
+        asked = args.variants if args.variants is not None else [
+            label for label in VARIANTS if ppo or "actor_weight" not in VARIANTS[label].get("search", {})]
+        chosen = [v for v in asked if trained["agent"]["name"] == "diffusion" or v not in DIFFUSION_ONLY]
         file = out / f"{name}.json"
         earlier = json.loads(file.read_text()) if file.exists() else {}
         earlier = earlier["variants"] if earlier.get("progress") == trained.get("progress") else {}

@@ -82,7 +82,7 @@ def main() -> None:
         machine = json.loads(args.out.read_text())["machine"]
     result = {"machine": machine, "decisions": args.decisions, "latency": measured}
     write_atomic(args.out, json.dumps(result, indent=2) + "\n")
-    print(f"wrote {args.out.relative_to(ROOT)}")
+    print(f"wrote {args.out}")
 
 
 if __name__ == "__main__":

@@ -329,6 +329,23 @@ def test_candidate_features_match_the_grid_contact_and_waste():
             assert features[n, k, 5] == pytest.approx(float((zc - footprint).sum()) / (lx * ly * 10), abs=1e-6)
 
 
+def test_candidate_inputs_read_the_corner_cells_of_each_box():
+    """Hand-checked: each candidate's inputs are the feature map at its front-left and
+    back-right footprint cells, its box over the container, then its placement features;
+    padding (all zeros) reads cell (0, 0)."""
+    from binpack.modules.encoder import Observation, candidate_inputs
+
+    fmap = torch.arange(2 * 3 * 4 * 5, dtype=torch.float32).view(2, 3, 4, 5)  # (N, C, L, W)
+    boxes = torch.tensor([[[1, 2, 0, 3, 2, 1], [0, 0, 0, 0, 0, 0]], [[3, 4, 2, 1, 1, 2], [0, 1, 1, 4, 4, 3]]])
+    features = torch.rand(2, 2, 7)
+    inputs = candidate_inputs(fmap, Observation(None, boxes, features), (4, 5, 6))
+    cells = {(0, 0): ((1, 2), (3, 3)), (0, 1): ((0, 0), (0, 0)), (1, 0): ((3, 4), (3, 4)), (1, 1): ((0, 1), (3, 4))}
+    for (n, k), (near, far) in cells.items():
+        scale = torch.tensor([4, 5, 6, 4, 5, 6], dtype=torch.float32)
+        expected = torch.cat([fmap[n, :, near[0], near[1]], fmap[n, :, far[0], far[1]], boxes[n, k] / scale, features[n, k]])
+        assert torch.equal(inputs[n, k], expected), (n, k)
+
+
 def slow_candidate_features(height_map, box, H):
     """CANDIDATE_FEATURES of one box (x, y, z, lx, ly, lz) on one height map, cell by cell
     from the definitions (walls at height H); zeros for padding (lx == 0)."""

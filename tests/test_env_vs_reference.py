@@ -282,6 +282,27 @@ def test_env_matches_reference_load_order(mode, data):
     run_comparison(sc, random_policy(data))
 
 
+@pytest.mark.parametrize("support", SUPPORTS)
+def test_kernel_matches_reference_above_the_small_batch_path(support):
+    """The kernel's large-batch path (per-plane copies, above ``SMALL_BATCH`` envs) against the
+    reference, as the env tests check its small-batch path: random height maps with plateaus
+    (so corners and partial support occur) and random items, both orientations."""
+    from binpack.envs.geometry import SMALL_BATCH, FeasibilityKernel, oriented_sizes
+
+    generator = torch.Generator().manual_seed(3)
+    n, container = SMALL_BATCH + 6, (10, 10, 10)
+    coarse = torch.randint(0, 4, (n, 5, 5), generator=generator)
+    hmaps = coarse.repeat_interleave(2, 1).repeat_interleave(2, 2) + torch.randint(0, 2, (n, 10, 10), generator=generator)
+    items = torch.randint(1, 6, (n, 3), generator=generator)
+    kernel = FeasibilityKernel(container, 2, support, side_range=(1, 5))
+    mask, z = kernel(hmaps, oriented_sizes(items, 2))
+    for e in range(n):
+        expected, zs = ref.grid_mask(hmaps[e].tolist(), container, items[e].tolist(), 2, support)
+        assert mask[e].flatten().tolist() == expected, e
+        inside = [i for i, v in enumerate(zs) if v >= 0]
+        assert z[e].flatten()[inside].tolist() == [zs[i] for i in inside], e
+
+
 # --------------------------------------------------------------------------- scripted edges
 def _all_cells(L, W):
     return [(i, j) for i in range(L) for j in range(W)]

@@ -87,6 +87,18 @@ def test_every_networks_output_layers_are_float32_under_bfloat16_autocast_and_cl
     assert error < 0.05 * reference[finite].abs().max() + 1e-3, (name, float(error))
 
 
+def test_candidate_features_are_exact_under_bfloat16_autocast():
+    """The features' one linear map runs in float64, which autocast leaves alone: the same
+    values, bit for bit, inside the learner's autocast as outside it."""
+    from binpack.modules.features import candidate_placement_features
+
+    td = candidate_states()
+    plain = candidate_placement_features(td["height_map"], td["candidates"], (10, 10, 10), 5)
+    with learner_autocast(BF16):
+        under = candidate_placement_features(td["height_map"], td["candidates"], (10, 10, 10), 5)
+    assert under.dtype == torch.float32 and torch.equal(under, plain)
+
+
 def test_the_grid_denoisers_functional_output_layer_is_float32_under_autocast():
     torch.manual_seed(0)
     module = DiffusionLogits(**GRID, **CHAIN)

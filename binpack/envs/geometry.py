@@ -53,6 +53,7 @@ ORIENTATIONS: dict[int, tuple[tuple[int, int, int], ...]] = {
     6: ((0, 1, 2), (1, 0, 2), (0, 2, 1), (2, 0, 1), (1, 2, 0), (2, 1, 0)),
 }
 SUPPORT_RULES = ("none", "full", "zhao", "com")
+SMALL_BATCH = 64  # envs: up to this many, the kernel prefers fewer ops to cheaper ones per cell
 
 
 def oriented_sizes(items: torch.Tensor, orientations: int) -> torch.Tensor:
@@ -386,19 +387,29 @@ class FeasibilityKernel:
         return window_max, window_count
 
     def _corner_count(self, ws, flat, z, select, n, P) -> torch.Tensor:
-        """How many of the footprint's 4 corner cells are at the resting height, (n, O, P)."""
-        a_shifts = [(a - 1) * self.W for a in self.a_sizes]
-        b_shifts = [b - 1 for b in self.b_sizes]
-        ab_shifts = [sa + sb for sb in b_shifts for sa in a_shifts]
+        """How many of the footprint's 4 corner cells are at the resting height, (n, O, P): the
+        far corners' cells are ``flat`` shifted by the footprint's lx - 1 rows, ly - 1 columns,
+        or both, copied for every footprint size, then picked per (env, orientation)."""
+        na, nb = len(self.a_sizes), len(self.b_sizes)
+        key = ("corner_shifts", str(flat.device))
+        if key not in self._tables:
+            a_shifts = [(a - 1) * self.W for a in self.a_sizes]
+            b_shifts = [b - 1 for b in self.b_sizes]
+            shifts = a_shifts + b_shifts + [sa + sb for sb in b_shifts for sa in a_shifts]
+            self._tables[key] = (shifts, torch.tensor(shifts, device=flat.device))
+        shifts, shift_index = self._tables[key]
+        stack = ws("corner_windows", (len(shifts), n, P), flat.dtype)
+        if n <= SMALL_BATCH:  # one op (per-op cost dominates a small batch)
+            torch.index_select(flat.unfold(1, P, 1).transpose(0, 1), 0, shift_index, out=stack)
+        else:  # plane by plane: each a copy of contiguous rows, faster per cell
+            for plane, shift in enumerate(shifts):
+                stack[plane].copy_(flat[:, shift : shift + P])
         corners = ws("corners", z.shape, self.count_dtype)
         at_z = ws("at_z", z.shape, torch.bool)
         torch.eq(flat[:, :P].unsqueeze(1), z, out=at_z)
         corners.copy_(at_z.view(torch.int8))
-        for name, shifts in (("a", a_shifts), ("b", b_shifts), ("ab", ab_shifts)):
-            stack = ws("shifted_" + name, (len(shifts), n, P), flat.dtype)
-            for i, shift in enumerate(shifts):
-                stack[i].copy_(flat[:, shift : shift + P])
-            torch.eq(select("corner_" + name, stack, name), z, out=at_z)
+        for name, planes in (("a", stack[:na]), ("b", stack[na : na + nb]), ("ab", stack[na + nb :])):
+            torch.eq(select("corner_" + name, planes, name), z, out=at_z)
             corners += at_z.view(torch.int8)
         return corners
 

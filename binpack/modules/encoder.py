@@ -114,13 +114,25 @@ def candidate_inputs(fmap: torch.Tensor, observation: Observation, container: Se
     placement features: ``fmap`` (N, C, L, W) -> (N, K, :func:`candidate_input_size`)."""
     candidates = observation.candidates
     n, channels, L, W = fmap.shape
-    x = candidates[..., 0].clamp(0, L - 1)
-    y = candidates[..., 1].clamp(0, W - 1)
-    far_x = (candidates[..., 0] + candidates[..., 3] - 1).clamp(0, L - 1)
-    far_y = (candidates[..., 1] + candidates[..., 4] - 1).clamp(0, W - 1)
-    cells = torch.cat([x * W + y, far_x * W + far_y], 1)
-    local = fmap.flatten(2).gather(2, cells.unsqueeze(1).expand(n, channels, -1)).transpose(1, 2)
+    k = candidates.shape[1]
+    x, y, _, lx, ly, _ = candidates.long().unbind(-1)
+    near = x * W + y
+    # the candidates' front-left cells, then their back-right ones (padding candidates, all
+    # zeros, read cell 0)
+    cells = torch.cat([near, near + (lx * W + ly - (W + 1))], 1).clamp(0, L * W - 1)
+    local = fmap.flatten(2).gather(2, cells.unsqueeze(1).expand(n, channels, 2 * k)).transpose(1, 2)
     near, far = local.chunk(2, 1)
-    scale = torch.tensor([*container, *container], dtype=fmap.dtype, device=fmap.device)
     features = observation.candidate_features.to(fmap.dtype)
-    return torch.cat([near, far, candidates.to(fmap.dtype) / scale, features], -1)
+    return torch.cat([near, far, candidates.to(fmap.dtype) / _scale(container, fmap), features], -1)
+
+
+_SCALES: dict[tuple, torch.Tensor] = {}
+
+
+def _scale(container: Sequence[int], fmap: torch.Tensor) -> torch.Tensor:
+    """(L, W, H, L, W, H) in ``fmap``'s dtype and device: the scale of a box (x, y, z, lx, ly, lz)."""
+    key = (tuple(container), fmap.dtype, str(fmap.device))
+    if key not in _SCALES:
+        with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
+            _SCALES[key] = torch.tensor([*container, *container], dtype=fmap.dtype, device=fmap.device)
+    return _SCALES[key]

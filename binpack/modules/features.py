@@ -60,6 +60,7 @@ PLANES = ("mask", "height", "contact", "waste")
 
 
 _CELL_TABLES: dict[tuple[int, int, str], tuple[torch.Tensor, ...]] = {}
+_FEATURE_MAPS: dict[tuple[int, str], tuple[torch.Tensor, torch.Tensor]] = {}
 JOINT_TABLE_LIMIT = 1 << 22  # entries: footprints up to 25 x 25 look their cells up in one table
 
 
@@ -67,11 +68,11 @@ def _cell_tables(side: int, row: int, device: torch.device) -> tuple[torch.Tenso
     """Which cells :func:`candidate_placement_features` reads around a box, in a height map padded
     by 2 (row length ``row``): the footprint (side * side, row-major), then the neighbouring
     columns along the four edges (-x, +x, -y, +y; side each), then the columns one further out
-    (the same order). Cell e of a box (x, y, lx, ly) is at ``(x + 2) * row + y + 2 +
-    shift_x[lx, e] + shift_y[ly, e]`` and counts when ``count_x[lx, e] & count_y[ly, e]``
-    (tables over lx, ly in [0, side]). Where small enough, also the two sums over every (lx, ly)
-    at once, indexed by lx * (side + 1) + ly: one lookup instead of two (1.6 times faster at
-    batch 512 in one measurement)."""
+    (the same order). Cell e of a box (x, y, lx, ly) is at ``x * row + y + shift_x[lx, e] +
+    shift_y[ly, e]`` (the padding's offset included) and counts when ``count_x[lx, e] &
+    count_y[ly, e]`` (tables over lx, ly in [0, side]). Where small enough, also the two joined
+    over every (lx, ly) at once, indexed by lx * (side + 1) + ly: one lookup instead of two, and
+    the cells that do not count read the box's own corner cell, so no index leaves the map."""
     key = (side, row, str(device))
     if key not in _CELL_TABLES:
         d = range(side)
@@ -86,14 +87,42 @@ def _cell_tables(side: int, row: int, device: torch.device) -> tuple[torch.Tenso
         row_part, col_part, i, j = (torch.tensor([0 if v is None else v for v in column]) for column in zip(*cells))
         far_x = torch.tensor([r is None for r, _, _, _ in cells])
         far_y = torch.tensor([c is None for _, c, _, _ in cells])
-        tables = (torch.where(far_x, (sizes - 1 + out) * row, row_part), torch.where(far_y, sizes - 1 + out, col_part),
-                  i < sizes, j < sizes)
+        shift_x = torch.where(far_x, (sizes - 1 + out) * row, row_part) + 2 * row
+        shift_y = torch.where(far_y, sizes - 1 + out, col_part) + 2
+        tables = (shift_x, shift_y, i < sizes, j < sizes)
         if (side + 1) ** 2 * len(cells) <= JOINT_TABLE_LIMIT:
-            shift_x, shift_y, count_x, count_y = tables
-            tables += ((shift_x[:, None] + shift_y[None]).flatten(0, 1), (count_x[:, None] & count_y[None]).flatten(0, 1))
+            count = (tables[2][:, None] & tables[3][None]).flatten(0, 1)
+            shift = torch.where(count, (shift_x[:, None] + shift_y[None]).flatten(0, 1), 2 * row + 2)
+            tables += (shift, count)
         with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
             _CELL_TABLES[key] = tuple(table.to(device) for table in tables)
     return _CELL_TABLES[key]
+
+
+def _feature_map(H: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    """The weights and bias of the one linear map from a candidate's integer terms (z, lz,
+    a = lx ly, s = lx + ly, lz s, a z, bottom, sides, under, wells) to the numerators, then the
+    denominators, of ``CANDIDATE_FEATURES``. In float64: exact for these integers, and out of
+    reach of autocast and TF32, so the features are the same under ``precision=bfloat16``; the
+    quotients rounded to float32 are those of float32 division (53 >= 2 x 24 + 2 bits)."""
+    key = (H, str(device))
+    if key not in _FEATURE_MAPS:
+        terms = ("z", "lz", "a", "s", "lz_s", "a_z", "bottom", "sides", "under", "wells")
+        rows = {  # feature: (numerator, denominator), each {term: coefficient}; "one": the bias
+            "height": ({"z": 1}, {"one": H}),
+            "top": ({"z": 1, "lz": 1}, {"one": H}),
+            "support": ({"bottom": 1}, {"a": 1}),
+            "contact": ({"bottom": 1, "sides": 1}, {"a": 1, "lz_s": 2}),  # the bottom and four sides
+            "contact_area": ({"bottom": 1, "sides": 1}, {"a": 2, "lz_s": 2}),  # the whole surface
+            "waste": ({"a_z": 1, "under": -1}, {"a": H}),
+            "wells": ({"wells": 1}, {"s": 2 * H}),
+        }
+        outputs = [rows[name][0] for name in CANDIDATE_FEATURES] + [rows[name][1] for name in CANDIDATE_FEATURES]
+        weight = torch.tensor([[float(output.get(term, 0)) for term in terms] for output in outputs], dtype=torch.float64)
+        bias = torch.tensor([float(output.get("one", 0)) for output in outputs], dtype=torch.float64)
+        with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
+            _FEATURE_MAPS[key] = (weight.to(device), bias.to(device))
+    return _FEATURE_MAPS[key]
 
 
 def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Tensor, container: Sequence[int],
@@ -104,11 +133,12 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
 
     Boxes must lie in the map with lx, ly <= ``max_side`` (the env's candidates do). Every cell a
     candidate's features read (its footprint, and two columns out along each edge, walls at
-    height H) comes from one gather (:func:`_cell_tables`): the features cost a few dozen ops
-    whatever the batch, which is what a batch-1 decision (and the search's probe states) pays for."""
+    height H) comes from one gather (:func:`_cell_tables`), and every feature's numerator and
+    denominator from one linear map of integer terms (:func:`_feature_map`): the features cost
+    a few dozen ops whatever the batch, which is what a batch-1 decision (and the search's probe
+    states) pays for."""
     n, L, W = height_map.shape
     H = int(container[2])
-    x, y, z, lx, ly, lz = candidates.long().unbind(-1)
     k = candidates.shape[1]
     side = int(max_side or max(L, W))  # a fixed bound, not the data's: no .item() (vmap, compile)
     row = W + 4
@@ -116,39 +146,36 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
     # heights fit int16 in any container of sane height (z + lz <= 2H < 2^15): half the cost of
     # int64 per cell
     small = torch.int16 if H < 2 ** 14 else torch.int64
-    padded = F.pad(height_map.to(small), (2, 2, 2, 2), value=H).reshape(n, -1)
+    padded = F.pad(height_map.to(small), (2, 2, 2, 2), value=H)  # no in-place write: GAE vmaps over this
+    boxes = candidates.long()
+    x, y, z, lx, ly, lz = boxes.unbind(-1)
+    position = (x * row + y).unsqueeze(-1)
     a, b = lx.clamp(0, side), ly.clamp(0, side)
     if len(tables) == 6:
-        code = a * (side + 1) + b
-        shift, used = tables[4][code], tables[5][code]
-    else:
+        code = (a * (side + 1) + b).view(-1)
+        shift, used = tables[4].index_select(0, code), tables[5].index_select(0, code)
+        index = (shift.view(n, k, -1) + position).view(n, -1)
+    else:  # cells that do not count may lie anywhere: read inside the map, then masked
         shift, used = tables[0][a] + tables[1][b], tables[2][a] & tables[3][b]
-    index = ((x + 2) * row + (y + 2)).unsqueeze(-1) + shift
-    # cells that do not count (past lx or ly) may lie anywhere: read inside the map, then masked
-    values = padded.gather(1, index.clamp(0, padded.shape[1] - 1).reshape(n, -1)).view(n, k, -1)
+        index = (shift + position).clamp(0, padded[0].numel() - 1).view(n, -1)
+    values = padded.view(n, -1).gather(1, index).view(n, k, -1)
+    used = used.view(n, k, -1)
     footprint = side * side
     cells, inside = values[..., :footprint], used[..., :footprint]
     neighbour, beyond = values[..., footprint:].view(n, k, 2, -1).unbind(2)
     along = used[..., footprint:footprint + 4 * side]
-    z_, lz_ = z.to(small).unsqueeze(-1), lz.to(small).unsqueeze(-1)
+    heights = boxes.to(small)
+    z_, lz_ = heights[..., 2:3], heights[..., 5:6]
     bottom = ((cells == z_) & inside).sum(-1)
     under = (cells * inside).sum(-1)
-    overlap = (neighbour - z_).clamp(min=0).minimum(lz_)
-    sides = (overlap * along).sum(-1)
+    sides = ((neighbour - z_).clamp(min=0).minimum(lz_) * along).sum(-1)
     wells = ((beyond.minimum(z_ + lz_) - neighbour).clamp(min=0) * along).sum(-1)
-    area = (lx * ly).clamp(min=1).float()
-    faces = (lx * ly + 2 * lz * (lx + ly)).clamp(min=1).float()
-    real = (lx > 0).float()
-    features = [
-        z.float() / H,
-        (z + lz).float() / H,
-        bottom.float() / area,
-        (bottom + sides).float() / faces,
-        (bottom + sides).float() / (2 * (lx * ly + ly * lz + lx * lz)).clamp(min=1).float(),
-        (area * z - under).float() / (area * H),
-        wells.float() / (2 * (lx + ly) * H).clamp(min=1),
-    ]
-    return torch.stack(features, -1) * real.unsqueeze(-1)
+    area, span = lx * ly, lx + ly
+    terms = torch.stack([z, lz, area, span, lz * span, area * z, bottom, sides, under, wells], -1)
+    weight, bias = _feature_map(H, height_map.device)
+    numerator, denominator = F.linear(terms.double(), weight, bias).chunk(2, -1)
+    # padding candidates (sizes 0) get zeros; every real one's denominators are at least 1
+    return torch.where((lx > 0).unsqueeze(-1), (numerator / denominator.clamp(min=1)).float(), 0.0)
 
 
 class CandidateFeatures(Transform):
