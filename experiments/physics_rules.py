@@ -10,13 +10,16 @@ drops) and record utilisation against the stable fraction. Writes
 
 ``{dataset}`` in a policy stands for the dataset (each dataset's own shipped agent). Each
 (policy, dataset, rule) cell is cached in ``outputs/physics/`` (its evaluation folder and a
-``physics.json``), so an interrupted run resumes, and the report covers every cached cell, so
-calls with different ``--num`` add up.
+``physics.json``, with the checkpoint's digest: a retrained agent at the same path is checked
+again), so an interrupted run resumes. The report keeps the rows of its earlier
+``physics.json`` and replaces those of the cells cached here, so calls with different
+``--policies`` or ``--num`` add up.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import time
 from pathlib import Path
@@ -36,8 +39,11 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
     concrete = policy.format(dataset=dataset)
     folder = cache / Path(concrete).stem / dataset / rule
     result_path = folder / "physics.json"
+    digest = checkpoint_digest(concrete)
     if result_path.exists():
-        return json.loads(result_path.read_text())
+        cached = json.loads(result_path.read_text())
+        if cached.get("checkpoint_sha256") == digest:
+            return cached
     preset = env_preset(dataset)
     # an agent acts in the action space it was trained in; the study sets orientations and rule
     env = trained_env(env_kwargs({**preset, "orientations": 6, "support": rule}), concrete,
@@ -50,10 +56,16 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
     result = {
         "policy": policy, "dataset": dataset, "rule": rule, "num_sequences": num,
         "utilization_mean": summary["utilization_mean"], "items_mean": summary["items_mean"],
-        "physics_wall_s": time.perf_counter() - start, **physics,
+        "physics_wall_s": time.perf_counter() - start, "checkpoint_sha256": digest, **physics,
     }
     write_atomic(result_path, json.dumps(result, indent=2) + "\n")
     return result
+
+
+def checkpoint_digest(policy: str) -> str | None:
+    """The SHA-256 of a checkpoint policy's file (None for a heuristic)."""
+    path = ROOT / policy
+    return hashlib.sha256(path.read_bytes()).hexdigest() if policy.endswith(".pt") and path.exists() else None
 
 
 def label(policy: str) -> str:
@@ -113,8 +125,16 @@ def main() -> None:
                 result = cell(policy, dataset, rule, args.num, args.cache, args.workers)
                 print(f"{label(policy):12s} {dataset:5s} {rule:5s} util {100 * result['utilization_mean']:5.1f}% "
                       f"stable {100 * result['stable_fraction']:5.1f}% ({result['physics_wall_s']:.0f} s)", flush=True)
-    results = [json.loads(path.read_text()) for path in args.cache.glob("*/*/*/physics.json")]
-    results.sort(key=lambda r: (r["policy"], DATASETS.index(r["dataset"]), RULES.index(r["rule"])))
+    def key(r):
+        return r["policy"], r["dataset"], r["rule"]
+
+    earlier = args.out / "physics.json"
+    results = {key(r): r for r in (json.loads(earlier.read_text()) if earlier.exists() else [])}
+    for path in args.cache.glob("*/*/*/physics.json"):
+        cached = json.loads(path.read_text())
+        if cached.get("checkpoint_sha256") == checkpoint_digest(cached["policy"].format(dataset=cached["dataset"])):
+            results[key(cached)] = cached  # a cell of a checkpoint since replaced is left out
+    results = sorted(results.values(), key=lambda r: (r["policy"], DATASETS.index(r["dataset"]), RULES.index(r["rule"])))
     write_report(results, args.out)
 
 

@@ -34,7 +34,8 @@ AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusio
 # (top 3, 2 or 4 probes: the smaller searches, for the 10 ms decision budget on slower CPUs)
 SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3),
             (3, 4, 0.03), (3, 4, 0.1), (3, 4, 0.3), (3, 2, 0.03), (3, 2, 0.1), (3, 2, 0.3),
-            (5, 4, 0.05), (5, 4, 0.15), (5, 4, 0.2)]  # finer weights, run for the 2-orientation CUT-1 agent only
+            (5, 4, 0.05), (5, 4, 0.15), (5, 4, 0.2),  # finer weights, run for the 2-orientation CUT-1 agent only
+            (5, 8, 0.05), (5, 8, 0.1)]  # more probes, the same
 SEQUENCES = 1000
 
 
