@@ -12,8 +12,8 @@ drops) and record utilisation against the stable fraction. Writes
 (policy, dataset, rule) cell is cached in ``outputs/physics/`` (its evaluation folder and a
 ``physics.json``, with the checkpoint's digest: a retrained agent at the same path is checked
 again), so an interrupted run resumes. The report keeps the rows of its earlier
-``physics.json`` and replaces those of the cells cached here, so calls with different
-``--policies`` or ``--num`` add up.
+``physics.json`` and replaces those of the cells cached here, leaving out any row whose
+checkpoint has changed since, so calls with different ``--policies`` or ``--num`` add up.
 """
 
 from __future__ import annotations
@@ -128,12 +128,13 @@ def main() -> None:
     def key(r):
         return r["policy"], r["dataset"], r["rule"]
 
+    def current(r):  # a row of a checkpoint since replaced (or of unknown provenance) is left out
+        return r.get("checkpoint_sha256") == checkpoint_digest(r["policy"].format(dataset=r["dataset"]))
+
     earlier = args.out / "physics.json"
-    results = {key(r): r for r in (json.loads(earlier.read_text()) if earlier.exists() else [])}
-    for path in args.cache.glob("*/*/*/physics.json"):
-        cached = json.loads(path.read_text())
-        if cached.get("checkpoint_sha256") == checkpoint_digest(cached["policy"].format(dataset=cached["dataset"])):
-            results[key(cached)] = cached  # a cell of a checkpoint since replaced is left out
+    rows = json.loads(earlier.read_text()) if earlier.exists() else []
+    rows += [json.loads(path.read_text()) for path in args.cache.glob("*/*/*/physics.json")]
+    results = {key(r): r for r in rows if current(r)}  # the cache's rows replace the earlier file's
     results = sorted(results.values(), key=lambda r: (r["policy"], DATASETS.index(r["dataset"]), RULES.index(r["rule"])))
     write_report(results, args.out)
 

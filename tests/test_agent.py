@@ -329,6 +329,26 @@ def test_candidate_features_match_the_grid_contact_and_waste():
             assert features[n, k, 5] == pytest.approx(float((zc - footprint).sum()) / (lx * ly * 10), abs=1e-6)
 
 
+@pytest.mark.parametrize("joint", [True, False])
+def test_candidate_features_take_any_memory_layout(joint, monkeypatch):
+    """Candidates and height maps laid out K-major or transposed in memory (a vmap over dim 1,
+    a caller's permute) give the same features as contiguous ones, on both lookup paths."""
+    from binpack.modules import features as module
+
+    monkeypatch.setattr(module, "_CELL_TABLES", {})
+    if not joint:
+        monkeypatch.setattr(module, "JOINT_TABLE_LIMIT", 0)
+    env = PackingEnv(batch_size=6, items="cut2", action_mode="candidates", num_candidates=16, support="zhao", seed=2)
+    td = env.reset()
+    for _ in range(4):
+        td = env.step(env.rand_action(td))["next"]
+    hmap, boxes = td["height_map"], td["candidates"]
+    strided_boxes = boxes.transpose(0, 1).contiguous().transpose(0, 1)
+    strided_map = hmap.transpose(1, 2).contiguous().transpose(1, 2)
+    expected = candidate_placement_features(hmap, boxes, env.container, 5)
+    assert torch.equal(candidate_placement_features(strided_map, strided_boxes, env.container, 5), expected)
+
+
 def test_candidate_inputs_read_the_corner_cells_of_each_box():
     """Hand-checked: each candidate's inputs are the feature map at its front-left and
     back-right footprint cells, its box over the container, then its placement features;

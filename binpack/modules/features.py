@@ -75,26 +75,26 @@ def _cell_tables(side: int, row: int, device: torch.device) -> tuple[torch.Tenso
     the cells that do not count read the box's own corner cell, so no index leaves the map."""
     key = (side, row, str(device))
     if key not in _CELL_TABLES:
-        d = range(side)
-        cells = [(a * row, b, a, b) for a in d for b in d]  # (row part, column part, i, j)
-        for out in (1, 2):  # neighbouring columns, then one further out; None: past the far side
-            cells += [(-out * row, b, -1, b) for b in d]
-            cells += [(None, b, -1, b) for b in d]
-            cells += [(a * row, -out, a, -1) for a in d]
-            cells += [(a * row, None, a, -1) for a in d]
-        sizes = torch.arange(side + 1).view(-1, 1)
-        out = torch.tensor([1 if e < side * side + 4 * side else 2 for e in range(len(cells))])
-        row_part, col_part, i, j = (torch.tensor([0 if v is None else v for v in column]) for column in zip(*cells))
-        far_x = torch.tensor([r is None for r, _, _, _ in cells])
-        far_y = torch.tensor([c is None for _, c, _, _ in cells])
-        shift_x = torch.where(far_x, (sizes - 1 + out) * row, row_part) + 2 * row
-        shift_y = torch.where(far_y, sizes - 1 + out, col_part) + 2
-        tables = (shift_x, shift_y, i < sizes, j < sizes)
-        if (side + 1) ** 2 * len(cells) <= JOINT_TABLE_LIMIT:
-            count = (tables[2][:, None] & tables[3][None]).flatten(0, 1)
-            shift = torch.where(count, (shift_x[:, None] + shift_y[None]).flatten(0, 1), 2 * row + 2)
-            tables += (shift, count)
         with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
+            d = range(side)
+            cells = [(a * row, b, a, b) for a in d for b in d]  # (row part, column part, i, j)
+            for out in (1, 2):  # neighbouring columns, then one further out; None: past the far side
+                cells += [(-out * row, b, -1, b) for b in d]
+                cells += [(None, b, -1, b) for b in d]
+                cells += [(a * row, -out, a, -1) for a in d]
+                cells += [(a * row, None, a, -1) for a in d]
+            sizes = torch.arange(side + 1).view(-1, 1)
+            out = torch.tensor([1 if e < side * side + 4 * side else 2 for e in range(len(cells))])
+            row_part, col_part, i, j = (torch.tensor([0 if v is None else v for v in column]) for column in zip(*cells))
+            far_x = torch.tensor([r is None for r, _, _, _ in cells])
+            far_y = torch.tensor([c is None for _, c, _, _ in cells])
+            shift_x = torch.where(far_x, (sizes - 1 + out) * row, row_part) + 2 * row
+            shift_y = torch.where(far_y, sizes - 1 + out, col_part) + 2
+            tables = (shift_x, shift_y, i < sizes, j < sizes)
+            if (side + 1) ** 2 * len(cells) <= JOINT_TABLE_LIMIT:
+                count = (tables[2][:, None] & tables[3][None]).flatten(0, 1)
+                shift = torch.where(count, (shift_x[:, None] + shift_y[None]).flatten(0, 1), 2 * row + 2)
+                tables += (shift, count)
             _CELL_TABLES[key] = tuple(table.to(device) for table in tables)
     return _CELL_TABLES[key]
 
@@ -102,9 +102,11 @@ def _cell_tables(side: int, row: int, device: torch.device) -> tuple[torch.Tenso
 def _feature_map(H: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
     """The weights and bias of the one linear map from a candidate's integer terms (z, lz,
     a = lx ly, s = lx + ly, lz s, a z, bottom, sides, under, wells) to the numerators, then the
-    denominators, of ``CANDIDATE_FEATURES``. In float64: exact for these integers, and out of
-    reach of autocast and TF32, so the features are the same under ``precision=bfloat16``; the
-    quotients rounded to float32 are those of float32 division (53 >= 2 x 24 + 2 bits)."""
+    denominators, of ``CANDIDATE_FEATURES``. In float64, out of reach of autocast and TF32, so
+    the features are the same under ``precision=bfloat16``: exact for these integers, and while
+    they stay below 2^24 (L W H and 2 (L + W) H below 2^24, e.g. 10 x 10 x 10) the quotients
+    rounded to float32 are those of float32 division (53 >= 2 x 24 + 2 bits); above that,
+    float32 arithmetic would have rounded the terms first, float64 does not."""
     key = (H, str(device))
     if key not in _FEATURE_MAPS:
         terms = ("z", "lz", "a", "s", "lz_s", "a_z", "bottom", "sides", "under", "wells")
@@ -118,10 +120,11 @@ def _feature_map(H: int, device: torch.device) -> tuple[torch.Tensor, torch.Tens
             "wells": ({"wells": 1}, {"s": 2 * H}),
         }
         outputs = [rows[name][0] for name in CANDIDATE_FEATURES] + [rows[name][1] for name in CANDIDATE_FEATURES]
-        weight = torch.tensor([[float(output.get(term, 0)) for term in terms] for output in outputs], dtype=torch.float64)
-        bias = torch.tensor([float(output.get("one", 0)) for output in outputs], dtype=torch.float64)
+        weight = [[float(output.get(term, 0)) for term in terms] for output in outputs]
+        bias = [float(output.get("one", 0)) for output in outputs]
         with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
-            _FEATURE_MAPS[key] = (weight.to(device), bias.to(device))
+            _FEATURE_MAPS[key] = (torch.tensor(weight, dtype=torch.float64, device=device),
+                                  torch.tensor(bias, dtype=torch.float64, device=device))
     return _FEATURE_MAPS[key]
 
 
@@ -152,14 +155,14 @@ def candidate_placement_features(height_map: torch.Tensor, candidates: torch.Ten
     position = (x * row + y).unsqueeze(-1)
     a, b = lx.clamp(0, side), ly.clamp(0, side)
     if len(tables) == 6:
-        code = (a * (side + 1) + b).view(-1)
+        code = (a * (side + 1) + b).reshape(-1)
         shift, used = tables[4].index_select(0, code), tables[5].index_select(0, code)
-        index = (shift.view(n, k, -1) + position).view(n, -1)
+        index = (shift.view(n, k, -1) + position).reshape(n, -1)
     else:  # cells that do not count may lie anywhere: read inside the map, then masked
         shift, used = tables[0][a] + tables[1][b], tables[2][a] & tables[3][b]
-        index = (shift + position).clamp(0, padded[0].numel() - 1).view(n, -1)
+        index = (shift + position).clamp(0, padded[0].numel() - 1).reshape(n, -1)
     values = padded.view(n, -1).gather(1, index).view(n, k, -1)
-    used = used.view(n, k, -1)
+    used = used.reshape(n, k, -1)
     footprint = side * side
     cells, inside = values[..., :footprint], used[..., :footprint]
     neighbour, beyond = values[..., footprint:].view(n, k, 2, -1).unbind(2)
