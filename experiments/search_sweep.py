@@ -35,7 +35,8 @@ AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusio
 SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3),
             (3, 4, 0.03), (3, 4, 0.1), (3, 4, 0.3), (3, 2, 0.03), (3, 2, 0.1), (3, 2, 0.3),
             (5, 4, 0.05), (5, 4, 0.15), (5, 4, 0.2),  # finer weights, run for the 2-orientation CUT-1 agent only
-            (5, 8, 0.05), (5, 8, 0.1)]  # more probes, the same
+            (5, 8, 0.05), (5, 8, 0.1),  # more probes, the same
+            (8, 4, 0.05), (8, 4, 0.1)]  # more candidates, the same
 SEQUENCES = 1000
 
 
