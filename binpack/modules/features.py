@@ -75,27 +75,27 @@ def _cell_tables(side: int, row: int, device: torch.device) -> tuple[torch.Tenso
     the cells that do not count read the box's own corner cell, so no index leaves the map."""
     key = (side, row, str(device))
     if key not in _CELL_TABLES:
+        d = range(side)
+        cells = [(a * row, b, a, b) for a in d for b in d]  # (row part, column part, i, j)
+        for out in (1, 2):  # neighbouring columns, then one further out; None: past the far side
+            cells += [(-out * row, b, -1, b) for b in d]
+            cells += [(None, b, -1, b) for b in d]
+            cells += [(a * row, -out, a, -1) for a in d]
+            cells += [(a * row, None, a, -1) for a in d]
+        sizes = torch.arange(side + 1).view(-1, 1)
+        out = torch.tensor([1 if e < side * side + 4 * side else 2 for e in range(len(cells))])
+        row_part, col_part, i, j = (torch.tensor([0 if v is None else v for v in column]) for column in zip(*cells))
+        far_x = torch.tensor([r is None for r, _, _, _ in cells])
+        far_y = torch.tensor([c is None for _, c, _, _ in cells])
+        shift_x = torch.where(far_x, (sizes - 1 + out) * row, row_part) + 2 * row
+        shift_y = torch.where(far_y, sizes - 1 + out, col_part) + 2
+        tables = (shift_x, shift_y, i < sizes, j < sizes)
+        if (side + 1) ** 2 * len(cells) <= JOINT_TABLE_LIMIT:
+            count = (tables[2][:, None] & tables[3][None]).flatten(0, 1)
+            shift = torch.where(count, (shift_x[:, None] + shift_y[None]).flatten(0, 1), 2 * row + 2)
+            tables += (shift, count)
         with torch.inference_mode(False):  # a cache built in inference mode must serve outside it too
-            d = range(side)
-            cells = [(a * row, b, a, b) for a in d for b in d]  # (row part, column part, i, j)
-            for out in (1, 2):  # neighbouring columns, then one further out; None: past the far side
-                cells += [(-out * row, b, -1, b) for b in d]
-                cells += [(None, b, -1, b) for b in d]
-                cells += [(a * row, -out, a, -1) for a in d]
-                cells += [(a * row, None, a, -1) for a in d]
-            sizes = torch.arange(side + 1).view(-1, 1)
-            out = torch.tensor([1 if e < side * side + 4 * side else 2 for e in range(len(cells))])
-            row_part, col_part, i, j = (torch.tensor([0 if v is None else v for v in column]) for column in zip(*cells))
-            far_x = torch.tensor([r is None for r, _, _, _ in cells])
-            far_y = torch.tensor([c is None for _, c, _, _ in cells])
-            shift_x = torch.where(far_x, (sizes - 1 + out) * row, row_part) + 2 * row
-            shift_y = torch.where(far_y, sizes - 1 + out, col_part) + 2
-            tables = (shift_x, shift_y, i < sizes, j < sizes)
-            if (side + 1) ** 2 * len(cells) <= JOINT_TABLE_LIMIT:
-                count = (tables[2][:, None] & tables[3][None]).flatten(0, 1)
-                shift = torch.where(count, (shift_x[:, None] + shift_y[None]).flatten(0, 1), 2 * row + 2)
-                tables += (shift, count)
-            _CELL_TABLES[key] = tuple(table.to(device) for table in tables)
+            _CELL_TABLES[key] = tuple(table.to(device).clone() for table in tables)
     return _CELL_TABLES[key]
 
 
