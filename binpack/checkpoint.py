@@ -5,8 +5,9 @@ A checkpoint is a ``torch.save`` dict of plain data (loaded with ``weights_only=
 ``agent`` (the agent config, its critic kind included), ``config`` (the whole resolved training
 config), ``actor`` (the logits module's) and ``critic`` state dicts, and for resuming ``loss``
 (target critics, temperature), ``optimizers``, ``progress`` (frames, updates, best
-validation, wall time) and ``rng`` (torch's RNG state). :func:`export` drops the resume-only
-parts for shipping.
+validation, wall time) and ``rng`` (torch's RNG state), and optionally ``afterstate`` (a fitted
+:class:`~binpack.modules.afterstate.AfterstateValue` for the search: ``config``, ``weights``,
+``fit``; :func:`with_afterstate`). :func:`export` drops the resume-only parts for shipping.
 
 Example:
     >>> import tempfile, pathlib
@@ -45,7 +46,7 @@ class CheckpointError(ValueError):
 
 
 def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None, optimizers=None, progress=None,
-                    rng=None) -> None:
+                    rng=None, afterstate: dict | None = None) -> None:
     """Write a checkpoint through a temporary file (never a half-written one)."""
     payload = {
         "format": FORMAT,
@@ -63,6 +64,8 @@ def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None
         payload["progress"] = dict(progress)
     if rng is not None:
         payload["rng"] = rng
+    if afterstate is not None:
+        payload["afterstate"] = afterstate
     write_atomic(path, lambda temporary: torch.save(payload, temporary))
 
 
@@ -119,7 +122,8 @@ def check_env_compatible(payload: dict, env, path="checkpoint") -> None:
 
 # the diffusion block's options that change how a trained chain acts, not its networks
 ACTING_OPTIONS = ("sampler", "sample_steps", "eta", "acting_noise", "guidance_scale", "best_of")
-SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed", "actor_weight")  # next_candidates: Q critics only
+# next_candidates: Q critics only; afterstate (true): the checkpoint's fitted AfterstateValue in place of the probes
+SEARCH_OPTIONS = ("top_k", "samples", "next_candidates", "seed", "actor_weight", "afterstate")
 
 
 def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):
@@ -135,6 +139,9 @@ def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):
     if search is not None:
         trained = payload.get("config", {})
         gamma = trained.get("loss", {}).get("gamma", 0.99)
+        search = dict(search)
+        if search.pop("afterstate", False):
+            search["afterstate"] = afterstate_from_payload(payload, path)
         try:
             return CriticLookahead.from_env(env, actor, critic, reward_scale=payload["env"].get("reward_scale", 1.0),
                                             gamma=gamma, **search).eval()
@@ -178,6 +185,34 @@ def _trained_agent(path, env, overrides: dict):
     return payload, actor.eval(), critic.eval()
 
 
+def afterstate_from_payload(payload: dict, path="checkpoint"):
+    """The :class:`~binpack.modules.afterstate.AfterstateValue` a checkpoint carries (its
+    ``afterstate`` entry: ``config``, ``weights``, ``fit``), in eval mode."""
+    from binpack.modules.afterstate import AfterstateValue
+
+    entry = payload.get("afterstate")
+    if not isinstance(entry, dict) or not isinstance(entry.get("weights"), dict):
+        raise CheckpointError(f"{path}: the checkpoint has no afterstate value network (search option afterstate); "
+                              "fit one with experiments/afterstate_fit.py")
+    try:
+        module = AfterstateValue(**entry["config"])
+        module.load_state_dict(entry["weights"])
+    except (RuntimeError, KeyError, TypeError, ValueError) as error:
+        raise CheckpointError(f"{path}: its afterstate value network does not load ({_one_line(error)})") from None
+    if list(module.container) != list(payload["env"].get("container", [])):
+        raise CheckpointError(f"{path}: its afterstate value network was built for container "
+                              f"{module.container}, the agent for {payload['env'].get('container')}")
+    return module.eval()
+
+
+def with_afterstate(source, target, afterstate, fit: dict) -> None:
+    """Write ``target``: checkpoint ``source`` plus the ``afterstate`` entry for ``afterstate``
+    (an :class:`~binpack.modules.afterstate.AfterstateValue`) and ``fit``, what it was fitted on."""
+    payload = load_checkpoint(source)
+    payload["afterstate"] = {"config": afterstate.config(), "weights": afterstate.state_dict(), "fit": dict(fit)}
+    write_atomic(target, lambda temporary: torch.save(payload, temporary))
+
+
 def _weights(actor):
     """The module whose state dict a checkpoint stores as ``actor``: the logits module of a
     binpack actor (so the file does not depend on the ``ProbabilisticActor`` wrapping)."""
@@ -206,6 +241,7 @@ def export(source, target, half: bool = True) -> None:
         actor=_StateDict(shrink(payload["actor"])),
         critic=_StateDict(shrink(payload["critic"])),
         progress=payload.get("progress"),
+        afterstate=payload.get("afterstate"),
     )
 
 

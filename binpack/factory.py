@@ -43,7 +43,7 @@ from binpack.modules import (
     make_actor,
 )
 from binpack.modules.policy import num_actions
-from binpack.objectives import PackingSACLoss
+from binpack.objectives import PackingPPOLoss, PackingSACLoss
 
 AGENTS = ("diffusion", "categorical")
 CRITICS = ("twin_q", "value")
@@ -140,22 +140,24 @@ def make_agent(cfg, env: PackingEnv):
 def make_loss(cfg, actor, critic):
     """The loss of ``cfg.loss.name`` and its target updater (None without targets):
     ``sac`` -> :class:`~binpack.objectives.PackingSACLoss` with TorchRL's ``SoftUpdate``;
-    ``ppo`` -> TorchRL's ``ClipPPOLoss`` (its ``GAE`` advantage is made by :func:`make_advantage`)."""
-    from torchrl.objectives import ClipPPOLoss, SoftUpdate
+    ``ppo`` -> :class:`~binpack.objectives.PackingPPOLoss` (TorchRL's ``ClipPPOLoss`` with the
+    search teacher's term; its ``GAE`` advantage is made by :func:`make_advantage`)."""
+    from torchrl.objectives import SoftUpdate
 
     loss_cfg = dict(_plain(cfg.loss))
     name = loss_cfg.pop("name")
+    loss_cfg.pop("teacher")  # the training loop's (binpack.train.SearchTeacher)
     if name == "sac":
         tau = loss_cfg.pop("tau")
-        for key in ("n_steps", "teacher"):  # the training loop's (horizon, search teacher)
-            loss_cfg.pop(key)
+        loss_cfg.pop("n_steps")  # the training loop's (the targets' horizon)
         loss = PackingSACLoss(actor, critic, **loss_cfg)
         return loss, SoftUpdate(loss, tau=tau)
     if name == "ppo":
-        loss = ClipPPOLoss(
+        loss = PackingPPOLoss(
             actor, critic, clip_epsilon=loss_cfg["clip_epsilon"], entropy_coeff=loss_cfg["entropy_coeff"],
             critic_coeff=loss_cfg["critic_coeff"], loss_critic_type=loss_cfg["loss_critic_type"],
-            normalize_advantage=loss_cfg["normalize_advantage"],
+            normalize_advantage=loss_cfg["normalize_advantage"], teacher_weight=loss_cfg["teacher_weight"],
+            teacher_confidence=loss_cfg["teacher_confidence"],
         )
         return loss, None
     raise ValueError(f"unknown loss {name!r}; expected one of {LOSSES}")

@@ -43,7 +43,7 @@ from pathlib import Path
 import torch
 from omegaconf import OmegaConf
 
-from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, save_checkpoint
+from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
 from binpack.config import RESUME_KEYS, env_kwargs
 from binpack.evaluate import exit_on_bad_input
 from binpack.rollout import run_episodes
@@ -94,10 +94,42 @@ def scalars(loss_terms: dict) -> dict[str, float]:
     return {key: float(value.detach().mean()) for key, value in loss_terms.items()}
 
 
+class SearchTeacher:
+    """Expert iteration (``loss.teacher_weight`` > 0): from ``loss.teacher.start_frames`` on, a
+    random ``loss.teacher.fraction`` of each collected batch's states is labelled with the action
+    decision-time critic search (:class:`~binpack.modules.search.CriticLookahead`, options
+    ``loss.teacher.*``) chooses there (``teacher_action``, -1 elsewhere), and the loss pulls the
+    policy towards the labels (:mod:`binpack.objectives.teacher`). The search runs on the run's
+    own actor and critic, or with ``loss.teacher.policy`` on a fixed trained agent's (a checkpoint
+    of this env: distillation of that agent's search)."""
+
+    def __init__(self, cfg, actor, critic, probe) -> None:
+        self.cfg = cfg
+        options = {k: v for k, v in cfg.loss.teacher.items() if k not in ("fraction", "start_frames", "policy")}
+        if cfg.loss.teacher.policy:
+            self.search = policy_from_checkpoint(cfg.loss.teacher.policy, probe, search=options).to(cfg.device)
+        else:
+            self.search = CriticLookahead.from_env(probe, actor, critic, gamma=cfg.loss.gamma, **options)
+
+    def label(self, batch, frames: int):
+        """``batch`` with ``teacher_action`` set (unchanged before ``start_frames``)."""
+        if frames < self.cfg.loss.teacher.start_frames:
+            return batch
+        flat = batch.reshape(-1)
+        rows = torch.randperm(flat.numel(), device=flat.device)[: int(flat.numel() * self.cfg.loss.teacher.fraction)]
+        teacher = torch.full((flat.numel(),), -1, dtype=torch.int64, device=flat.device)
+        teacher[rows] = self.search(flat[rows].select(*self.search.in_keys))["action"]
+        batch.set("teacher_action", teacher.view(batch.shape))
+        return batch
+
+
+def search_teacher(cfg, actor, critic, probe) -> SearchTeacher | None:
+    return SearchTeacher(cfg, actor, critic, probe) if cfg.loss.teacher_weight else None
+
+
 class SACLearner:
-    """Replay and SAC updates at ``optim.replay_ratio`` sampled transitions per frame; with
-    ``loss.teacher_weight`` a share of the collected states is labelled by decision-time critic
-    search (expert iteration: the actor is trained towards the search's choices)."""
+    """Replay and SAC updates at ``optim.replay_ratio`` sampled transitions per frame, with the
+    search teacher's labels when ``loss.teacher_weight`` is set."""
 
     def __init__(self, cfg, loss: PackingSACLoss, target_updater, optimizers, probe) -> None:
         self.cfg, self.loss, self.target_updater, self.optimizers = cfg, loss, target_updater, optimizers
@@ -105,26 +137,12 @@ class SACLearner:
         self.buffer = make_replay_buffer(cfg)
         self.credit = 0.0
         self.parameters = [list(loss.actor.parameters()), list(loss.qvalue_network_params.values(True, True))]
-        self.teacher = None
-        if cfg.loss.teacher_weight:
-            options = {k: v for k, v in cfg.loss.teacher.items() if k not in ("fraction", "start_frames")}
-            self.teacher = CriticLookahead.from_env(probe, loss.actor, loss.qvalue_network, gamma=cfg.loss.gamma,
-                                                    **options)
-
-    def label(self, batch):
-        """``teacher_action`` for a random ``loss.teacher.fraction`` of the batch's states (-1 elsewhere)."""
-        flat = batch.reshape(-1)
-        rows = torch.randperm(flat.numel(), device=flat.device)[: int(flat.numel() * self.cfg.loss.teacher.fraction)]
-        teacher = torch.full((flat.numel(),), -1, dtype=torch.int64, device=flat.device)
-        with torch.no_grad():
-            teacher[rows] = self.teacher(flat[rows].select(*self.teacher.in_keys))["action"]
-        batch.set("teacher_action", teacher.view(batch.shape))
-        return batch
+        self.teacher = search_teacher(cfg, loss.actor, loss.qvalue_network, probe)
 
     def learn(self, batch, progress: dict) -> dict[str, float]:
         cfg = self.cfg
-        if self.teacher is not None and progress["frames"] >= cfg.loss.teacher.start_frames:
-            batch = self.label(batch)
+        if self.teacher is not None:
+            batch = self.teacher.label(batch, progress["frames"])
         transitions = n_step_transitions(batch, cfg.loss.n_steps, cfg.loss.gamma)
         self.buffer.extend(stored_transitions(transitions, self.container))
         if len(self.buffer) < max(cfg.collector.init_frames, cfg.optim.batch_size):
@@ -147,18 +165,23 @@ class SACLearner:
 
 
 class PPOLearner:
-    """GAE on the collected batch, then ``loss.epochs`` passes of minibatch PPO updates."""
+    """GAE on the collected batch, then ``loss.epochs`` passes of minibatch PPO updates, with
+    the search teacher's labels when ``loss.teacher_weight`` is set."""
 
-    def __init__(self, cfg, loss, optimizers) -> None:
+    def __init__(self, cfg, loss, optimizers, probe) -> None:
         self.cfg, self.loss, self.optimizers = cfg, loss, optimizers
         self.advantage = make_advantage(cfg, loss.critic_network)
         self.parameters = [list(loss.actor_network_params.values(True, True)),
                            list(loss.critic_network_params.values(True, True))]
+        self.teacher = search_teacher(cfg, loss.actor_network, loss.critic_network, probe)
 
     def learn(self, batch, progress: dict) -> dict[str, float]:
         cfg = self.cfg
+        batch = batch.to(cfg.device)
+        if self.teacher is not None:
+            batch = self.teacher.label(batch, progress["frames"])
         with torch.no_grad():
-            batch = self.advantage(batch.to(cfg.device))
+            batch = self.advantage(batch)
         flat = batch.reshape(-1)
         metrics: dict[str, float] = {}
         for _ in range(cfg.loss.epochs):
@@ -348,7 +371,7 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
     from tqdm.auto import tqdm
 
     learner = (SACLearner(cfg, loss, target_updater, optimizers, probe) if cfg.loss.name == "sac"
-               else PPOLearner(cfg, loss, optimizers))
+               else PPOLearner(cfg, loss, optimizers, probe))
     collector = make_collector(cfg, actor, env_seed=cfg.seed + progress["frames"], total_frames=remaining)
     loggers = make_logger(cfg, run_dir)
     every = cfg.validation.every_frames

@@ -40,6 +40,11 @@ VARIANTS = {
     **{f"weighted critic search top 3{probes} {weight}": {"search": {"top_k": 3, "samples": samples,
                                                                      "actor_weight": weight}}
        for samples, probes in ((4, ""), (2, ", 2 probes")) for weight in (0.03, 0.1, 0.3)},
+    # the same search with the agent's fitted afterstate value network in place of the probes
+    # (experiments/afterstate_fit.py: evaluated on that copy of the checkpoint, where there is one)
+    **{f"afterstate search top {top_k} {weight}": {"search": {"top_k": top_k, "afterstate": True,
+                                                              "actor_weight": weight}}
+       for top_k in (5, 8) for weight in (0.03, 0.1, 0.3)},
 }
 DIFFUSION_ONLY = ("DDPM T=100", "best of 8")
 
@@ -50,6 +55,8 @@ def main() -> None:
     from binpack.config import env_kwargs
     from binpack.evaluate import evaluate, trained_env, write_evaluation
     from binpack.io import write_atomic
+
+    from afterstate_fit import afterstate_path
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
@@ -87,12 +94,21 @@ def main() -> None:
                    "env": env, "progress": trained.get("progress"), "variants": earlier}
         for label in chosen:
             options = VARIANTS[label]
-            summary, records = evaluate(str(policy), env, preset["test_file"], num_sequences=args.num,
+            evaluated = policy
+            if options.get("search", {}).get("afterstate"):
+                evaluated = afterstate_path(policy)
+                if not evaluated.exists():
+                    if args.variants is not None:
+                        raise SystemExit(f"{name}: {label} needs {evaluated} (experiments/afterstate_fit.py)")
+                    continue
+            summary, records = evaluate(str(evaluated), env, preset["test_file"], num_sequences=args.num,
                                         latency_decisions=300, policy_options=options, progress=False)
             write_evaluation(ROOT / "outputs" / "agent-eval" / name / label.replace(" ", "_"), summary, records)
             results["variants"][label] = {k: summary[k] for k in (
                 "utilization_mean", "utilization_std", "items_mean", "decision_ms_p50", "decision_ms_p99",
                 "items_per_s", "num_sequences")}
+            if evaluated != policy:
+                results["variants"][label]["checkpoint"] = str(evaluated.relative_to(ROOT))
             print(f"{name:24s} {label:14s} {100 * summary['utilization_mean']:5.1f}% {summary['items_mean']:5.1f} items "
                   f"p99 {summary['decision_ms_p99']:.2f} ms", flush=True)
             write_atomic(file, json.dumps(results, indent=2) + "\n")

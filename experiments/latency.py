@@ -41,8 +41,10 @@ def entries() -> dict[str, tuple[str, dict, str, dict]]:
     for path in sorted((RESULTS / "agents").glob("*.json")):
         run = json.loads(path.read_text())
         data = f"data/test/{run['dataset']}.npz"
-        for variant in run["variants"]:
-            table[f"agents/{run['run']}/{variant}"] = (run["checkpoint"], run["env"], data, VARIANTS[variant])
+        for variant, result in run["variants"].items():
+            # an afterstate search ran on the fitted copy of the checkpoint (its own "checkpoint")
+            checkpoint = result.get("checkpoint", run["checkpoint"])
+            table[f"agents/{run['run']}/{variant}"] = (checkpoint, run["env"], data, VARIANTS[variant])
     return table
 
 

@@ -9,10 +9,13 @@ agent is validated on 1,000 generated sequences of its dataset (seed 7777, as
 setting of ``SETTINGS``. Results go to ``results/search_sweep.json``; a setting is chosen for
 the test files (``experiments/evaluate_agents.py``) from these numbers alone.
 
-    python experiments/search_sweep.py [--only zhao2-rs-ppo-diffusion-transfer ...] [--rerun]
+    python experiments/search_sweep.py [--only zhao2-rs-ppo-diffusion-transfer ...] [--rerun] [--afterstate-only]
 
 An agent's settings already in the results file (validated on as many sequences) are kept, not
-run again (a sweep stopped midway resumes), unless ``--rerun``.
+run again (a sweep stopped midway resumes), unless ``--rerun``. The settings whose ``samples`` is
+``AFTERSTATE`` value the afterstates with the agent's fitted afterstate value network instead of
+probe items (``experiments/afterstate_fit.py`` writes ``outputs/afterstate/<agent>.pt``); they
+are skipped for an agent without one.
 """
 
 from __future__ import annotations
@@ -37,16 +40,33 @@ SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.
             (5, 4, 0.05), (5, 4, 0.15), (5, 4, 0.2),  # finer weights, run for the 2-orientation CUT-1 agent only
             (5, 8, 0.05), (5, 8, 0.1),  # more probes, the same
             (8, 4, 0.05), (8, 4, 0.1)]  # more candidates, the same
+AFTERSTATE = "afterstate"  # in place of a number of probes: the fitted afterstate value network
+SETTINGS += [(top_k, AFTERSTATE, weight) for top_k in (5, 8) for weight in (0.03, 0.1, 0.3)]
 SEQUENCES = 1000
 
 
-def checkpoint_of(agent: str) -> Path:
-    return ROOT / agent if agent.endswith(".pt") else ROOT / "outputs" / "runs" / agent / "best.pt"
+def checkpoint_of(agent: str, setting=None) -> Path:
+    """The agent's checkpoint; for an afterstate setting, its copy with the fitted network."""
+    from afterstate_fit import afterstate_path
+
+    path = ROOT / agent if agent.endswith(".pt") else ROOT / "outputs" / "runs" / agent / "best.pt"
+    return afterstate_path(path) if setting is not None and setting[1] == AFTERSTATE else path
 
 
 def label_of(setting) -> str:
     top_k, samples, actor_weight = setting
-    return f"top {top_k}, {samples} probes" + (f", actor weight {actor_weight:g}" if actor_weight else "")
+    valued = "afterstate value" if samples == AFTERSTATE else f"{samples} probes"
+    return f"top {top_k}, {valued}" + (f", actor weight {actor_weight:g}" if actor_weight else "")
+
+
+def search_options(setting) -> dict | None:
+    """``policy_options.search`` of a setting (None: the plain policy)."""
+    if setting is None:
+        return None
+    top_k, samples, actor_weight = setting
+    if samples == AFTERSTATE:
+        return {"top_k": top_k, "afterstate": True, "actor_weight": actor_weight}
+    return {"top_k": top_k, "samples": samples, "actor_weight": actor_weight}
 
 
 def validation(agent: str, setting) -> float:
@@ -57,8 +77,7 @@ def validation(agent: str, setting) -> float:
 
     dataset, orientations = AGENTS[agent]
     env = validation_env(dataset, orientations, "zhao", batch_size=250)
-    search = None if setting is None else dict(zip(("top_k", "samples", "actor_weight"), setting))
-    policy = policy_from_checkpoint(checkpoint_of(agent), env, search=search)
+    policy = policy_from_checkpoint(checkpoint_of(agent, setting), env, search=search_options(setting))
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)
     return sum(r.utilization for r in records) / len(records)
 
@@ -67,6 +86,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*", choices=list(AGENTS))
     parser.add_argument("--rerun", action="store_true", help="validate every setting again")
+    parser.add_argument("--afterstate-only", action="store_true", help="only the afterstate-value settings")
     args = parser.parse_args()
     torch.set_num_threads(1)
     out = ROOT / "experiments" / "results" / "search_sweep.json"
@@ -78,8 +98,10 @@ def main() -> None:
         same = not args.rerun and earlier.get("sequences") == SEQUENCES
         done = set(earlier.get("validation", {})) if same else set()
         for setting in SETTINGS:
+            if args.afterstate_only and (setting is None or setting[1] != AFTERSTATE):
+                continue
             label = "plain" if setting is None else label_of(setting)
-            if label not in done:
+            if label not in done and checkpoint_of(agent, setting).exists():
                 value = validation(agent, setting)
                 print(f"{agent} {label}: {100 * value:.2f}%", flush=True)
                 record(out, agent, label, value)

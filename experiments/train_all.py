@@ -47,7 +47,10 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-cut2-ppo-diffusion-transfer-exact": 600_000, "zhao-cut2-ppo-diffusion-finetune-exact": 500_000,
           "zhao2-rs-ppo-diffusion-transfer-exact": 500_000, "zhao2-cut1-ppo-diffusion-transfer-exact": 800_000,
           "zhao-cut2-ppo-diffusion-finetune-full": 600_000, "zhao2-cut1-ppo-diffusion-transfer-epochs8": 800_000,
-          "zhao-cut2-ppo-diffusion-finetune-epochs8": 600_000}
+          "zhao-cut2-ppo-diffusion-finetune-epochs8": 600_000, "zhao2-rs-ppo-diffusion-teacher": 500_000,
+          "zhao-cut2-ppo-diffusion-teacher": 500_000, "zhao2-rs-ppo-diffusion-distil": 400_000,
+          "zhao-cut2-ppo-diffusion-distil": 400_000, "zhao2-rs-ppo-diffusion-distil10": 300_000,
+          "zhao-cut2-ppo-diffusion-distil10": 300_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -147,6 +150,31 @@ def runs() -> dict[str, list[str]]:
     # twice the PPO epochs per collected batch (8 passes of 1,024-transition minibatches over 8,192 frames)
     table["zhao2-cut1-ppo-diffusion-transfer-epochs8"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"], "loss.epochs=8"]
     table["zhao-cut2-ppo-diffusion-finetune-epochs8"] = [*table["zhao-cut2-ppo-diffusion-finetune-full"], "loss.epochs=8"]
+    # expert iteration on-policy: two PPO agents fine-tuned towards the weighted critic search on
+    # their own networks (the setting and actor weight each chose on validation, "Search") labelling a
+    # quarter of each batch, the cross-entropy hinged at probability 0.5, at a third of the rates
+    # annealed to 0 (both stopped, their validation falling: at 311k and 213k frames)
+    teacher = ["validation.every_frames=100000", "validation.num_sequences=1000", "loss.teacher_weight=1.0",
+               "loss.teacher_confidence=0.5", "loss.teacher.start_frames=0"]
+    table["zhao2-rs-ppo-diffusion-teacher"] = [
+        "+experiment=scale_ppo_diffusion", "agent=diffusion", "env=rs", *SETTINGS["zhao2"],
+        "init_from=outputs/runs/zhao2-rs-ppo-diffusion-transfer/best.pt", "optim.anneal_from_frames=0",
+        "optim.actor_lr=1.0e-4", "optim.critic_lr=1.7e-4", *teacher, "loss.teacher.top_k=5", "loss.teacher.samples=4",
+        "loss.teacher.actor_weight=0.03"]
+    table["zhao-cut2-ppo-diffusion-teacher"] = [*table["zhao-cut2-ppo-diffusion-finetune"], *teacher,
+                                                "loss.teacher.top_k=3", "loss.teacher.samples=2",
+                                                "loss.teacher.actor_weight=0.1"]
+    # distillation instead: the teacher is the starting agent's search, fixed (loss.teacher.policy),
+    # half of each batch labelled, the cross-entropy hinged at probability 0.9 (both stopped, flat, at
+    # 139k / 270k frames); "-distil10" at 10 times the weight (the search and the actor disagree on
+    # about a tenth of the states, so the term pulls on a twentieth of each minibatch; stopped, lower, at
+    # 123k / 115k frames)
+    for name, source in (("zhao2-rs-ppo-diffusion", "outputs/runs/zhao2-rs-ppo-diffusion-transfer/best.pt"),
+                         ("zhao-cut2-ppo-diffusion", "checkpoints/zhao-cut2.pt")):
+        table[f"{name}-distil"] = [*(o for o in table[f"{name}-teacher"] if not o.startswith("loss.teacher_confidence")),
+                                   f"loss.teacher.policy={source}", "loss.teacher.fraction=0.5",
+                                   "loss.teacher_confidence=0.9"]
+        table[f"{name}-distil10"] = [*table[f"{name}-distil"], "loss.teacher_weight=10.0"]
     # the 2-orientation PPO runs, continued with learning rates annealed to 0 over their last frames
     # (zhao2-cut1 from the checkpoint it was resumed from)
     for name, start in ANNEAL_FROM.items():

@@ -24,7 +24,7 @@ from binpack.modules import (
     make_actor,
     state_planes,
 )
-from binpack.objectives import PackingSACLoss
+from binpack.objectives import PackingPPOLoss, PackingSACLoss
 
 SMALL = {"channels": (8, 8), "embedding": 32}
 GRID = {"container": (10, 10, 10), "orientations": 6}
@@ -522,6 +522,8 @@ def test_teacher_term_pulls_the_policy_towards_labelled_actions_only():
         log_p = torch.log_softmax(actor(batch.clone())["logits"], -1)
     expected = -log_p[torch.arange(4), teacher[:4]].mean()
     assert torch.allclose(terms["loss_teacher"], expected, atol=1e-5)
+    likeliest = log_p.masked_fill(~batch["action_mask"], -torch.inf).argmax(-1)
+    assert torch.isclose(terms["teacher_agreement"], (likeliest[:4] == teacher[:4]).float().mean())
     optimizer = torch.optim.SGD(actor.parameters(), lr=0.5)
     for _ in range(20):
         optimizer.zero_grad()
@@ -529,6 +531,57 @@ def test_teacher_term_pulls_the_policy_towards_labelled_actions_only():
         optimizer.step()
     after = torch.log_softmax(actor(batch.clone())["logits"], -1)[torch.arange(4), teacher[:4]]
     assert after.mean() > log_p[torch.arange(4), teacher[:4]].mean() + 0.1
+
+
+def ppo_batch(actor, n, actions, seed=0):
+    """States acted on by ``actor`` (recording its log-probabilities, and the chain's noise for a
+    diffusion actor), with random advantages and value targets: a ClipPPOLoss minibatch."""
+    torch.manual_seed(seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+        batch = actor(observation(n, actions, candidates=True, seed=seed))
+    batch["advantage"], batch["value_target"] = torch.randn(n, 1), torch.randn(n, 1)
+    return batch
+
+
+@pytest.mark.parametrize("agent", ["categorical", "diffusion"])
+def test_ppo_teacher_term_is_the_cross_entropy_of_the_labelled_states_and_pulls_only_them(agent):
+    from torchrl.objectives import ClipPPOLoss
+
+    torch.manual_seed(0)
+    shape = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=24, **SMALL)
+    if agent == "categorical":
+        logits = CategoricalLogits(**shape)
+    else:
+        logits = DiffusionLogits(**shape, steps=10, sampler="ddim", sample_steps=3, train_steps=3, hidden=32,
+                                 record_noise=True)
+    actor, critic = make_actor(logits), ValueNetwork(**shape)
+    batch = ppo_batch(actor, 8, 24)
+    teacher = torch.multinomial(batch["action_mask"].float(), 1).squeeze(1)
+    batch["teacher_action"] = torch.where(torch.arange(8) < 4, teacher, -1)  # half the states unlabelled
+
+    loss = PackingPPOLoss(actor, critic, teacher_weight=2.0)
+    terms = loss(batch.clone())
+    with torch.no_grad():  # the same distribution the ratio is built from (the stored chain noise)
+        label_log_p = actor.get_dist(batch.exclude("logits")).log_prob(teacher)
+    assert torch.allclose(terms["loss_teacher"], -2.0 * label_log_p[:4].mean(), atol=1e-5)
+    with torch.no_grad():
+        likeliest = actor.get_dist(batch.exclude("logits")).logits.argmax(-1)
+    assert torch.isclose(terms["teacher_agreement"], (likeliest[:4] == teacher[:4]).float().mean())
+    plain_terms = ClipPPOLoss(actor, critic)(batch.clone())
+    for key in plain_terms.keys():  # the rest is ClipPPOLoss's, and weight 0 adds nothing
+        assert torch.allclose(terms[key], plain_terms[key])
+    assert set(PackingPPOLoss(actor, critic)(batch.clone()).keys()) == set(plain_terms.keys())
+
+    optimizer = torch.optim.Adam(actor.parameters(), lr=3e-3)
+    for _ in range(20):
+        optimizer.zero_grad()
+        loss(batch.clone())["loss_teacher"].backward()
+        optimizer.step()
+    with torch.no_grad():
+        after = actor.get_dist(batch.exclude("logits")).log_prob(teacher)
+    assert after[:4].mean() > label_log_p[:4].mean() + 0.1
+    with pytest.raises(ValueError, match="teacher_confidence"):
+        PackingPPOLoss(actor, critic, teacher_confidence=1.5)
 
 
 def test_centred_chain_cannot_be_shifted_into_the_clip():

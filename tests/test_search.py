@@ -134,3 +134,56 @@ def test_the_search_leaves_no_inference_tensors_behind():
     sizes = torch.tensor([[[2, 2, 2]] * 12])
     mask, z = search.kernel(td["height_map"], sizes)
     assert mask.shape == (1, 12, 10, 10)
+
+
+class ProbeMean(torch.nn.Module):
+    """An afterstate value that is exactly the search's own probe mean."""
+
+    def __init__(self, search):
+        super().__init__()
+        self.search = search
+
+    def forward(self, height_maps):
+        return self.search.next_state_values(height_maps).mean(1)
+
+
+@pytest.mark.parametrize("critic_class,actor_weight", [(TwinQCritic, 0.0), (ValueNetwork, 0.1)])
+def test_an_afterstate_value_equal_to_the_probe_mean_makes_the_same_decisions(critic_class, actor_weight):
+    env, actor, critic, td = setup(critic_class=critic_class)
+    options = dict(top_k=5, samples=3, actor_weight=actor_weight, reward_scale=10.0)
+    probes = CriticLookahead.from_env(env, actor, critic, **options)
+    exact = CriticLookahead.from_env(env, actor, critic, **options, afterstate=ProbeMean(probes))
+    wrong = CriticLookahead.from_env(env, actor, critic, **options,
+                                     afterstate=lambda maps: -ProbeMean(probes)(maps))
+    with torch.no_grad():
+        expected = probes(td.clone())["action"]
+        assert torch.equal(exact(td.clone())["action"], expected)
+        assert not torch.equal(wrong(td.clone())["action"], expected)
+
+
+def test_a_fitted_afterstate_value_travels_in_its_checkpoint_and_its_absence_is_named(tmp_path):
+    from binpack.checkpoint import CheckpointError, export, policy_from_checkpoint, save_checkpoint, with_afterstate
+    from binpack.modules.afterstate import AfterstateValue
+
+    env, actor, critic, td = setup(critic_class=ValueNetwork)
+    agent = {"name": "categorical", **{k: v for k, v in SHAPE.items() if k in ("channels", "embedding")},
+             "side_range": list(SHAPE["side_range"]), "critic": "value"}
+    plain = tmp_path / "agent.pt"
+    save_checkpoint(plain, env_config={"container": [10, 10, 10], "orientations": 6, "action_mode": "candidates",
+                                       "num_candidates": 16, "lookahead": 1}, agent=agent, config={},
+                    actor=actor, critic=critic)
+    torch.manual_seed(3)
+    value = AfterstateValue((10, 10, 10), channels=(8,), embedding=16, hidden=8)
+    fitted = tmp_path / "fitted.pt"
+    with_afterstate(plain, fitted, value, {"states": 0})
+    shipped = tmp_path / "shipped.pt"
+    export(fitted, shipped)
+    options = {"top_k": 4, "samples": 2, "actor_weight": 0.1}
+    by_hand = CriticLookahead.from_env(env, actor, critic, **options, afterstate=value)
+    with torch.no_grad():
+        expected = by_hand(td.clone())["action"]
+        for path in (fitted, shipped):
+            loaded = policy_from_checkpoint(path, env, search={**options, "afterstate": True})
+            assert torch.equal(loaded(td.clone())["action"], expected)
+    with pytest.raises(CheckpointError, match="no afterstate value network"):
+        policy_from_checkpoint(plain, env, search={**options, "afterstate": True})

@@ -15,7 +15,7 @@ import torch
 
 from helpers import logits_made_by
 
-from binpack.checkpoint import load_checkpoint
+from binpack.checkpoint import CheckpointError, load_checkpoint
 from binpack.envs import PackingEnv
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -241,11 +241,12 @@ def test_training_beats_random_on_a_small_fixed_problem(agent, loss):
 
 
 @pytest.mark.slow
-def test_a_search_teacher_labels_states_and_trains_the_actor_towards_them(tmp_path):
+@pytest.mark.parametrize("loss", ["sac", "ppo"])
+def test_a_search_teacher_labels_states_and_trains_the_actor_towards_them(tmp_path, loss):
     run = tmp_path / "run"
     result = train(run, "env=rs", "env.action_mode=candidates", "env.num_candidates=16", "agent=categorical",
-                   "agent.planes=[]", "collector.total_frames=256", "loss.teacher_weight=1.0",
-                   "loss.teacher.start_frames=64", "loss.teacher.fraction=0.5")
+                   "agent.planes=[]", f"loss={loss}", "collector.total_frames=256", "loss.teacher_weight=1.0",
+                   "loss.teacher.start_frames=64", "loss.teacher.fraction=0.5", "loss.teacher.actor_weight=0.1")
     assert result.returncode == 0, result.stderr[-3000:]
     rows = (run / "logs" / "csv" / "scalars" / "loss_teacher.csv").read_text().split()
     assert rows and all(float(row.split(",")[1]) > 0 for row in rows)
@@ -629,3 +630,88 @@ def test_cross_setting_validation_of_a_checkpoint_in_its_own_setting_is_the_harn
     env = make_env(cfg, batch_size=4, seed=cfg.validation.seed)
     records, _ = run_episodes(policy_from_checkpoint(checkpoint, env), env, 4, progress=False)
     assert score == pytest.approx(sum(r.utilization for r in records) / 4)
+
+
+def test_a_fixed_teacher_labels_with_its_checkpoints_search_whatever_the_runs_networks(tmp_path):
+    """loss.teacher.policy: the labels are that checkpoint's search's choices and stay so while the
+    run's own networks change; without it the search runs on the run's networks and follows them."""
+    from binpack.checkpoint import policy_from_checkpoint, save_checkpoint
+    from binpack.factory import agent_config, make_agent, make_env
+    from binpack.train import SearchTeacher, run_config
+
+    cfg = tiny_config(*CANDIDATES, "agent=categorical", "loss=ppo", "loss.teacher_weight=1", "loss.teacher.start_frames=0",
+                      "loss.teacher.fraction=1.0", "loss.teacher.top_k=4", "loss.teacher.actor_weight=0.1")
+    probe = make_env(cfg, batch_size=1)
+    torch.manual_seed(1)
+    teacher_actor, teacher_critic = make_agent(cfg, probe)
+    path = tmp_path / "teacher.pt"
+    save_checkpoint(path, env_config=run_config(cfg, probe), agent=agent_config(cfg), config={}, actor=teacher_actor,
+                    critic=teacher_critic)
+    torch.manual_seed(2)
+    actor, critic = make_agent(cfg, probe)
+    env = make_env(cfg, batch_size=64, seed=3)
+    states = env.reset()
+    with torch.no_grad():
+        for _ in range(3):
+            states = env.step(actor(states))["next"]
+    own = SearchTeacher(cfg, actor, critic, probe)
+    cfg.loss.teacher.policy = str(path)
+    fixed = SearchTeacher(cfg, actor, critic, probe)
+    search = policy_from_checkpoint(path, env, search={"top_k": 4, "samples": 4, "actor_weight": 0.1})
+
+    def labels(teacher):
+        return teacher.label(states.clone(), frames=0)["teacher_action"]
+
+    expected = search(states.clone())["action"]
+    own_before = labels(own)
+    assert torch.equal(labels(fixed), expected)
+    with torch.no_grad():
+        for parameter in [*actor.parameters(), *critic.parameters()]:
+            parameter.add_(torch.randn_like(parameter))
+    assert torch.equal(labels(fixed), expected)
+    assert not torch.equal(labels(own), own_before)
+    cfg.loss.teacher.policy = str(tmp_path / "missing.pt")
+    with pytest.raises(CheckpointError, match="missing.pt"):
+        SearchTeacher(cfg, actor, critic, probe)
+
+
+def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_targets(tmp_path):
+    """experiments/afterstate_fit.py on a tiny PPO agent: the written copy carries the fitted
+    network and its metrics, acts with search option afterstate, and a refit reads the kept targets."""
+    from omegaconf import OmegaConf
+
+    from binpack.checkpoint import policy_from_checkpoint, save_checkpoint
+    from binpack.factory import agent_config, make_agent, make_env
+    from binpack.train import run_config
+
+    cfg = tiny_config(*ZHAO, *CANDIDATES, "agent=categorical", "loss=ppo")
+    probe = make_env(cfg, batch_size=1)
+    torch.manual_seed(0)
+    actor, critic = make_agent(cfg, probe)
+    source = tmp_path / "agent.pt"
+    save_checkpoint(source, env_config=run_config(cfg, probe), agent=agent_config(cfg),
+                    config=OmegaConf.to_container(cfg, resolve=True), actor=actor, critic=critic)
+    out = tmp_path / "fitted.pt"
+    command = [sys.executable, "experiments/afterstate_fit.py", "--checkpoint", str(source), "--out", str(out),
+               "--states", "60", "--batch", "20", "--top-k", "3", "--probes", "2", "--epochs", "1"]
+    first = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert first.returncode == 0, first.stderr[-3000:]
+    fit = load_checkpoint(out)["afterstate"]["fit"]
+    assert fit["states"] == 60 and 0 < fit["afterstates"] <= 180 and "held_out_within_state_r2" in fit
+    env = make_env(cfg, batch_size=8, seed=5)
+    search = policy_from_checkpoint(out, env, search={"top_k": 3, "afterstate": True, "actor_weight": 0.1})
+    td = env.reset()
+    chosen = search(td.clone())["action"]
+    assert td["action_mask"].gather(1, chosen.unsqueeze(1)).all()
+    targets = torch.load(out.with_suffix(".targets.pt"), weights_only=True)["targets"]
+    second = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert json.loads(second.stdout)["collect_s"] < 1.0
+    assert torch.equal(torch.load(out.with_suffix(".targets.pt"), weights_only=True)["targets"], targets)
+
+
+def test_centred_values_subtract_each_states_mean_over_its_valid_afterstates():
+    centred = experiment_script("afterstate_fit").centred
+    values = torch.tensor([[1.0, 2.0, 6.0], [4.0, 9.0, 9.0]])
+    valid = torch.tensor([[True, True, True], [True, False, False]])
+    assert torch.equal(centred(values, valid), torch.tensor([[-2.0, -1.0, 3.0], [0.0, 0.0, 0.0]]))

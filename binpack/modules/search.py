@@ -14,7 +14,10 @@ nowhere (the episode would end). The chosen candidate maximises
 the critic's own one-step backup with the transition computed instead of predicted, plus
 ``actor_weight`` x the actor's log-probability of the candidate (0, the default: the backup alone;
 larger values trust the actor more, and as it grows the search reduces to the actor's own
-choice). Candidates mode only; deterministic (the same decision for a state whatever the batch).
+choice). With ``afterstate`` (an :class:`~binpack.modules.afterstate.AfterstateValue` fitted to
+the critic) the mean over probes is replaced by that network's value of the afterstate map: no
+probe states are built. Candidates mode only; deterministic (the same decision for a state
+whatever the batch).
 
 Example:
     >>> import torch
@@ -48,7 +51,8 @@ class CriticLookahead(PackingModule):
     :class:`~binpack.modules.ValueNetwork`; ``item_types`` (T, 3): the sizes
     the source emits; ``support``, ``support_params``: the env's rule; ``reward_scale`` and
     ``gamma``: those the critic was trained with; ``actor_weight`` (>= 0): the weight of the
-    actor's log-probability in the score."""
+    actor's log-probability in the score; ``afterstate``: a module from (n, L, W) afterstate
+    height maps to (n,) values that replaces the probe mean."""
 
     def __init__(
         self,
@@ -64,6 +68,7 @@ class CriticLookahead(PackingModule):
         next_candidates: int | None = None,
         seed: int = 0,
         actor_weight: float = 0.0,
+        afterstate: nn.Module | None = None,
     ) -> None:
         super().__init__()
         if not actor_weight >= 0:
@@ -83,6 +88,7 @@ class CriticLookahead(PackingModule):
         self.kernel = FeasibilityKernel(self.container, self.orientations, support, support_params, side_range)
         self.reward_scale, self.gamma, self.top_k = float(reward_scale), float(gamma), top_k
         self.actor_weight = float(actor_weight)
+        self.afterstate = afterstate
         self.register_buffer("probes", probe_items(item_types, samples, seed), persistent=False)
         self.in_keys = ["height_map", "items", "action_mask", "candidates"]
         self.out_keys = ["action"]
@@ -138,9 +144,12 @@ class CriticLookahead(PackingModule):
         box = td["candidates"].long().gather(1, chosen.unsqueeze(-1).expand(-1, -1, 6)).reshape(-1, 6)
         x, y, z, lx, ly, lz = box.unbind(-1)
         after = place_boxes(td["height_map"].long().repeat_interleave(k, 0), x, y, lx, ly, z + lz)
-        values = self._next_state_values(after)
+        if self.afterstate is None:
+            values = self._next_state_values(after).mean(-1)
+        else:
+            values = self.afterstate(after)
         volume = (lx * ly * lz).float().view(n, k) / float(torch.tensor(self.container).prod())
-        backup = self.reward_scale * volume + self.gamma * values.view(n, k, -1).mean(-1)
+        backup = self.reward_scale * volume + self.gamma * values.view(n, k)
         if self.actor_weight:
             backup = backup + self.actor_weight * torch.log_softmax(logits, 1).gather(1, chosen)
         backup = torch.where(feasible, backup, -torch.inf)

@@ -16,13 +16,10 @@
 * ``loss_mask``: BCE of the feasibility-mask predictor against the true mask;
 * ``loss_denoise`` (weight ``denoise_weight``, 0 = off): the DDPM loss on replay actions,
   each encoded as a logit vector (+1 on the action, -1 elsewhere);
-* ``loss_teacher`` (weight ``teacher_weight``, 0 = off): the cross-entropy of the policy on the
-  actions a search teacher chose (``teacher_action``; -1 where a state was not labelled), the
-  policy-improvement step of expert iteration (``binpack.train`` labels states with
-  :class:`~binpack.modules.search.CriticLookahead`); with ``teacher_confidence`` c < 1 a
-  labelled state stops pulling once the policy gives its label probability c, i.e. the term is
-  ``max(0, log c - log pi(label|s))`` (a hinge, so the labels cannot drive the logits into
-  saturation or the entropy to zero);
+* ``loss_teacher`` (weight ``teacher_weight``, 0 = off): the policy's cross-entropy on the
+  actions a search teacher chose, hinged at ``teacher_confidence``
+  (:func:`binpack.objectives.teacher.teacher_loss`, the policy-improvement step of expert
+  iteration);
 
 Everything is finite for any mask, an all-False one included (such a row contributes
 nothing): infeasible logits sit at a finite -1e9 and their log-probabilities are zeroed before
@@ -58,6 +55,7 @@ from torchrl.objectives import LossModule
 
 from binpack.modules.features import candidate_placement_features
 from binpack.modules.policy import logits_module_of
+from binpack.objectives.teacher import check_confidence, teacher_agreement, teacher_loss
 
 
 class PackingSACLoss(LossModule):
@@ -89,10 +87,8 @@ class PackingSACLoss(LossModule):
         self.target_entropy_ratio = target_entropy_ratio
         self.mask_weight = mask_weight if self.actor.mask_predictor is not None else 0.0
         self.denoise_weight = denoise_weight if hasattr(self.actor, "denoising_loss") else 0.0
-        if not 0.0 < teacher_confidence <= 1.0:
-            raise ValueError(f"teacher_confidence must be in (0, 1], got {teacher_confidence}")
         self.teacher_weight = teacher_weight
-        self.teacher_log_confidence = math.log(teacher_confidence)
+        self.teacher_log_confidence = check_confidence(teacher_confidence)
         self.log_alpha = nn.Parameter(torch.tensor(math.log(alpha_init)))
         self.log_alpha_bounds = (math.log(min_alpha), math.log(max_alpha))
 
@@ -163,10 +159,9 @@ class PackingSACLoss(LossModule):
         teacher = tensordict.get("teacher_action", None)
         if self.teacher_weight and teacher is not None:
             teacher = teacher.view(-1).long()
-            labelled = teacher >= 0
             chosen = log_p.gather(1, teacher.clamp(min=0).unsqueeze(1)).squeeze(1)
-            shortfall = (self.teacher_log_confidence - chosen).clamp(min=0)
-            out["loss_teacher"] = self.teacher_weight * (shortfall * labelled).sum() / labelled.sum().clamp(min=1)
+            out["loss_teacher"] = self.teacher_weight * teacher_loss(chosen, teacher, self.teacher_log_confidence)
+            out["teacher_agreement"] = teacher_agreement(log_p.masked_fill(~mask, -torch.inf), teacher)
         if self.denoise_weight:
             x0 = torch.full(mask.shape, -1.0, device=mask.device)
             x0.scatter_(1, tensordict["action"].view(-1, 1), 1.0)

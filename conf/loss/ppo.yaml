@@ -1,3 +1,7 @@
+defaults:
+  - teacher@_here_: search   # loss.teacher_weight, loss.teacher.* (conf/loss/teacher/search.yaml)
+  - _self_
+
 # On-policy PPO (TorchRL's ClipPPOLoss with GAE) on the same actor and a state-value critic of
 # the same encoder: the baseline of the published agents' family (ACKTR/PPO-style).
 name: ppo

@@ -1,0 +1,203 @@
+"""Fit an afterstate value network to a trained agent's critic, for a search without probe items.
+
+The search (``CriticLookahead``) values each of the actor's top-k afterstates by the mean over a
+few probe items of the critic's value of the state the item would make: most of its cost. This
+script fits :class:`binpack.modules.afterstate.AfterstateValue` W(h) to that mean instead, so the
+search (option ``afterstate: true``) makes one small CNN pass over its k afterstate maps:
+
+1. play ``--states`` decisions of the agent (sampling from its actor) on sequences of the
+   training generator (``--seed``, never the validation seed 7777 nor the test files);
+2. at each state, build the afterstates of the actor's top ``--top-k`` candidates (the ones the
+   search will value) and, as the target, the critic's mean value over ``--probes`` item types
+   drawn afresh for every batch of states (so W learns the mean over the item distribution, not
+   over one fixed draw);
+3. fit W (Adam, ``--epochs`` passes) to the differences between the targets of one state's
+   afterstates, which are all the search compares (a plain regression fitted the values across
+   states, R^2 0.98, but not their order within a state: its search gained a third of the probe
+   search's points), plus a small term for each state's mean; a tenth of the states is held out;
+4. write the agent's checkpoint plus W (``afterstate`` entry, with what it was fitted on and the
+   held-out metrics) to ``--out`` (default ``outputs/afterstate/<name>.pt``). The collected
+   targets are kept beside it (``.targets.pt``) and reused by a refit with the same collection
+   arguments.
+
+    python experiments/afterstate_fit.py --checkpoint checkpoints/zhao-cut2.pt [--states 12000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAINING_SEED = 20261218  # the generator's seed for the fitted states (validation: 7777)
+
+
+def file_sha256(path: Path) -> str:
+    import hashlib
+
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def afterstate_path(checkpoint: Path) -> Path:
+    """Where the fitted copy of ``checkpoint`` goes: ``outputs/afterstate/<run>.pt`` for a run's
+    ``best.pt``, ``outputs/afterstate/<stem>.pt`` for a shipped checkpoint."""
+    name = checkpoint.parent.name if checkpoint.name == "best.pt" else checkpoint.stem
+    return ROOT / "outputs" / "afterstate" / f"{name}.pt"
+
+
+def agent_env(path: Path, batch_size: int, seed: int):
+    """A :class:`~binpack.envs.PackingEnv` of the checkpoint's dataset and trained settings."""
+    from binpack.checkpoint import load_checkpoint
+    from binpack.compare import env_preset
+    from binpack.config import env_kwargs
+    from binpack.envs import PackingEnv
+    from binpack.evaluate import trained_env
+
+    dataset = load_checkpoint(path)["config"]["env"]["dataset"]
+    return PackingEnv(batch_size=batch_size, items=dataset, seed=seed,
+                      **env_kwargs(trained_env(env_kwargs(env_preset(dataset)), str(path))))
+
+
+def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: int, seed: int):
+    """(maps (S, k, L, W) int16, targets (S, k), valid (S, k) bool) for ``states`` decisions:
+    the afterstates of the actor's top-k candidates, the critic's probe mean of each, and which
+    candidates are feasible (the others are padding)."""
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from binpack.checkpoint import policy_from_checkpoint
+    from binpack.envs.geometry import place_boxes
+    from binpack.heuristics.base import item_types_of, probe_items
+
+    env = agent_env(path, batch, seed)
+    actor = policy_from_checkpoint(path, env)
+    search = policy_from_checkpoint(path, env, search={"top_k": top_k, "samples": probes})
+    types = item_types_of(env.source)
+    maps, targets, valid, draw = [], [], [], 0
+    td = env.reset()
+    while sum(len(m) for m in maps) < states:
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
+            acted = actor(td.clone())
+        live = ~td["done"].view(-1)
+        chosen = acted["logits"][live].topk(top_k, 1).indices
+        feasible = td["action_mask"][live].gather(1, chosen)
+        n = len(chosen)
+        box = td["candidates"][live].long().gather(1, chosen.unsqueeze(-1).expand(-1, -1, 6)).reshape(-1, 6)
+        x, y, z, lx, ly, lz = box.unbind(-1)
+        after = place_boxes(td["height_map"][live].long().repeat_interleave(top_k, 0), x, y, lx, ly, z + lz)
+        draw += 1
+        search.probes = probe_items(types, probes, seed * 1000 + draw)
+        value = search.next_state_values(after).mean(1).view(n, top_k)
+        maps.append(after.view(n, top_k, *after.shape[1:]).to(torch.int16))
+        targets.append(torch.where(feasible, value, 0.0))
+        valid.append(feasible)
+        td = env.step(acted)["next"]
+        if td["done"].all():
+            td = env.reset()
+    return torch.cat(maps)[:states], torch.cat(targets)[:states], torch.cat(valid)[:states]
+
+
+def centred(values, valid):
+    """``values`` (S, k) minus each state's mean over its valid entries (0 where not valid)."""
+    import torch
+
+    mean = (values * valid).sum(1, keepdim=True) / valid.sum(1, keepdim=True).clamp(min=1)
+    return torch.where(valid, values - mean, torch.zeros_like(values))
+
+
+def fit(maps, targets, valid, container, epochs: int, seed: int, level_weight: float = 0.1):
+    """W fitted on nine tenths of the states (split by state) to the targets' differences between
+    the afterstates of one state, which are all the search compares (plus ``level_weight`` x the
+    error of each state's mean, to keep W on the critic's scale); (W, metrics on the held-out
+    states: R^2 of the within-state differences and of the values, and how often W's best
+    afterstate is the target's)."""
+    import torch
+
+    from binpack.modules.afterstate import AfterstateValue
+
+    torch.manual_seed(seed)
+    order = torch.randperm(len(maps))
+    held, train = order[: len(maps) // 10], order[len(maps) // 10:]
+    value = AfterstateValue(container)
+    optimizer = torch.optim.Adam(value.parameters(), lr=1e-3)
+    schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, epochs)
+
+    def predict(rows):
+        return value(maps[rows].long())
+
+    def loss_of(rows):
+        mask = valid[rows].float()
+        error = predict(rows) - targets[rows]
+        within = centred(error, valid[rows])
+        level = (error * mask).sum(1) / mask.sum(1).clamp(min=1)
+        return (within.pow(2).sum(1) / mask.sum(1).clamp(min=1)).mean() + level_weight * level.pow(2).mean()
+
+    for _ in range(epochs):
+        for rows in train[torch.randperm(len(train))].split(64):
+            loss = loss_of(rows)
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+        schedule.step()
+    value.eval()
+    with torch.no_grad():
+        predicted, target, mask = predict(held), targets[held], valid[held]
+    several = mask.sum(1) > 1
+    within_error = centred(predicted - target, mask)[several][mask[several]]
+    within_target = centred(target, mask)[several][mask[several]]
+    error, truth = (predicted - target)[mask], target[mask]
+    best = predicted.masked_fill(~mask, -torch.inf).argmax(1) == target.masked_fill(~mask, -torch.inf).argmax(1)
+    return value, {"held_out_states": len(held),
+                   "held_out_within_state_r2": float(1 - within_error.pow(2).mean() / within_target.pow(2).mean()),
+                   "held_out_r2": float(1 - error.pow(2).mean() / truth.var()),
+                   "held_out_same_best_afterstate": float(best[several].float().mean()),
+                   "target_std": float(truth.std()), "within_state_target_std": float(within_target.std())}
+
+
+def main() -> None:
+    import torch
+
+    from binpack.checkpoint import with_afterstate
+    from binpack.io import write_atomic
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--checkpoint", type=Path, required=True)
+    parser.add_argument("--out", type=Path)
+    parser.add_argument("--states", type=int, default=12000)
+    parser.add_argument("--top-k", type=int, default=5)
+    parser.add_argument("--probes", type=int, default=8)
+    parser.add_argument("--batch", type=int, default=200, help="envs played at once")
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--seed", type=int, default=TRAINING_SEED)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    path = args.checkpoint if args.checkpoint.is_absolute() else ROOT / args.checkpoint
+    out = args.out or afterstate_path(path)
+    started = time.perf_counter()
+    collection = {"states": args.states, "top_k": args.top_k, "probes": args.probes, "batch": args.batch,
+                  "seed": args.seed, "source_sha256": file_sha256(path)}
+    cache = out.with_suffix(".targets.pt")
+    cached = torch.load(cache, weights_only=True) if cache.exists() else {}
+    if cached.get("collection") == collection:
+        maps, targets, valid = cached["maps"], cached["targets"], cached["valid"]
+    else:
+        maps, targets, valid = afterstate_targets(path, args.states, args.top_k, args.probes, args.batch, args.seed)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(cache, lambda temporary: torch.save(
+            {"collection": collection, "maps": maps, "targets": targets, "valid": valid}, temporary))
+    collected = time.perf_counter() - started
+    value, metrics = fit(maps, targets, valid, agent_env(path, 1, 0).container, args.epochs, args.seed)
+    record = {"source": str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path),
+              "states": args.states, "afterstates": int(valid.sum()), "top_k": args.top_k, "probes": args.probes,
+              "seed": args.seed, "epochs": args.epochs, **metrics, "collect_s": collected,
+              "fit_s": time.perf_counter() - started - collected}
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with_afterstate(path, out, value, record)
+    print(json.dumps({"out": str(out), **record}, indent=2))
+
+
+if __name__ == "__main__":
+    main()
