@@ -103,6 +103,10 @@ SEARCH_RUNS = {"zhao": {"cut1": "zhao-cut1-ppo-diffusion", "cut2": "zhao-cut2-pp
                "zhao2": {"rs": "zhao2-rs-ppo-diffusion-transfer", "cut1": "zhao2-cut1-ppo-diffusion-transfer-epochs8",
                          "cut2": "zhao2-cut2-ppo-diffusion-transfer-exact"}}
 SEARCH_WEIGHTS = {"zhao": {"cut1": 0.3, "cut2": 0.1}, "zhao2": {"rs": 0.03, "cut1": 0.1, "cut2": 0.03}}
+# the same search with a fitted afterstate value network in place of the probes
+# (experiments/afterstate_fit.py), on the agents it was fitted for; top 5, each agent's actor weight
+# chosen on validation the same way
+AFTERSTATE_WEIGHTS = {"zhao": {"cut2": 0.03}, "zhao2": {"rs": 0.03, "cut2": 0.03}}
 
 
 def search_variant(top_k: int, samples: int, actor_weight: float) -> str:
@@ -148,8 +152,15 @@ def zhao_table() -> str:
                    "on validation)", SEARCH_RUNS[setting],
                    {d: search_variant(top_k, samples, w) for d, w in SEARCH_WEIGHTS[setting].items()}, "agents")
                   for top_k, samples in ((5, 4), (3, 4), (3, 2))],
+                ("**diffusion actor**, PPO, the same weighted search with a fitted afterstate value network in place "
+                 f"of the probe items (top 5; actor weight {weights_label(AFTERSTATE_WEIGHTS[setting])}, chosen on "
+                 "validation)", {d: SEARCH_RUNS[setting][d] for d in AFTERSTATE_WEIGHTS[setting]},
+                 {d: f"afterstate search top 5 {w:g}" for d, w in AFTERSTATE_WEIGHTS[setting].items()}, "agents"),
                 ("**diffusion actor**, PPO, the shipped CUT-2 agent trained on at a third of the rates, exact ratios",
                  {"cut2": f"{setting}-cut2-ppo-diffusion-finetune-exact"}, "trained chain", "agents"),
+                ("**diffusion actor**, PPO with the starting agent's weighted critic search distilled into it (a "
+                 "fixed teacher labelling half of each batch, weight 10)",
+                 {d: f"{setting}-{d}-ppo-diffusion-distil10" for d in DATASETS}, "trained chain", "agents"),
                 ("**diffusion actor**, the exact-ratio fine-tuning with 8 PPO epochs per batch instead of 4 (stopped "
                  "at 0.63M frames)", {"cut1": f"{setting}-cut1-ppo-diffusion-transfer-epochs8"}, "trained chain",
                  "agents"),
@@ -225,6 +236,20 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                                  "PPO epochs per batch instead of 4; stopped at 631k",
     "zhao-cut2-ppo-diffusion-finetune-epochs8": "CUT-2, `zhao-cut2-ppo-diffusion-finetune-full` with 8 PPO epochs per "
                                                 "batch instead of 4; stopped at 410k",
+    "zhao-cut2-ppo-diffusion-teacher": "CUT-2, expert iteration: the shipped agent fine-tuned towards the weighted critic "
+                                       "search on its own networks (top 3, 2 probes, actor weight 0.1) labelling a quarter "
+                                       "of each batch, hinge 0.5, PPO beside it, at a third of the rates; 1,000 validation "
+                                       "sequences; stopped at 311k",
+    "zhao2-rs-ppo-diffusion-teacher": "2 orientations, RS, `zhao2-rs-ppo-diffusion-transfer` fine-tuned the same way "
+                                      "towards its weighted search (top 5, 4 probes, actor weight 0.03); stopped at 213k (100k: 60.8%)",
+    "zhao-cut2-ppo-diffusion-distil": "CUT-2, distillation: the same with the starting agent's search as a fixed teacher "
+                                      "(`loss.teacher.policy`), half of each batch labelled, hinge 0.9; stopped at 270k",
+    "zhao2-rs-ppo-diffusion-distil": "2 orientations, RS, the same distillation of its starting agent's search; stopped at "
+                                     "139k (100k: 61.7%)",
+    "zhao-cut2-ppo-diffusion-distil10": "CUT-2, the distillation at 10 times the teacher's weight; stopped at 123k "
+                                        "(100k: 65.6%)",
+    "zhao2-rs-ppo-diffusion-distil10": "2 orientations, RS, the distillation at 10 times the teacher's weight; stopped "
+                                       "at 115k (100k: 61.3%)",
 }
 SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
