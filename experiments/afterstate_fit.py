@@ -107,7 +107,7 @@ def centred(values, valid):
     return torch.where(valid, values - mean, torch.zeros_like(values))
 
 
-def fit(maps, targets, valid, container, epochs: int, seed: int, level_weight: float = 0.1):
+def fit(maps, targets, valid, container, epochs: int, seed: int, level_weight: float = 0.1, **network):
     """W fitted on nine tenths of the states (split by state) to the targets' differences between
     the afterstates of one state, which are all the search compares (plus ``level_weight`` x the
     error of each state's mean, to keep W on the critic's scale); (W, metrics on the held-out
@@ -120,7 +120,7 @@ def fit(maps, targets, valid, container, epochs: int, seed: int, level_weight: f
     torch.manual_seed(seed)
     order = torch.randperm(len(maps))
     held, train = order[: len(maps) // 10], order[len(maps) // 10:]
-    value = AfterstateValue(container)
+    value = AfterstateValue(container, **network)
     optimizer = torch.optim.Adam(value.parameters(), lr=1e-3)
     schedule = torch.optim.lr_scheduler.CosineAnnealingLR(optimizer, epochs)
 
@@ -170,6 +170,9 @@ def main() -> None:
     parser.add_argument("--probes", type=int, default=8)
     parser.add_argument("--batch", type=int, default=200, help="envs played at once")
     parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--channels", type=int, nargs="+", default=[16, 32], help="the CNN's widths")
+    parser.add_argument("--embedding", type=int, default=128)
+    parser.add_argument("--hidden", type=int, default=64)
     parser.add_argument("--seed", type=int, default=TRAINING_SEED)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
@@ -189,10 +192,11 @@ def main() -> None:
         write_atomic(cache, lambda temporary: torch.save(
             {"collection": collection, "maps": maps, "targets": targets, "valid": valid}, temporary))
     collected = time.perf_counter() - started
-    value, metrics = fit(maps, targets, valid, agent_env(path, 1, 0).container, args.epochs, args.seed)
+    network = {"channels": args.channels, "embedding": args.embedding, "hidden": args.hidden}
+    value, metrics = fit(maps, targets, valid, agent_env(path, 1, 0).container, args.epochs, args.seed, **network)
     record = {"source": str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path),
               "states": args.states, "afterstates": int(valid.sum()), "top_k": args.top_k, "probes": args.probes,
-              "seed": args.seed, "epochs": args.epochs, **metrics, "collect_s": collected,
+              "seed": args.seed, "epochs": args.epochs, "network": network, **metrics, "collect_s": collected,
               "fit_s": time.perf_counter() - started - collected}
     out.parent.mkdir(parents=True, exist_ok=True)
     with_afterstate(path, out, value, record)
