@@ -97,6 +97,9 @@ def main() -> None:
         # resume only what was validated the same way
         same = not args.rerun and earlier.get("sequences") == SEQUENCES
         done = set(earlier.get("validation", {})) if same else set()
+        fitted = afterstate_digest(agent)
+        if fitted != earlier.get("afterstate_sha256"):  # refitted (or gone): its settings are validated again
+            done = {label for label in done if AFTERSTATE not in label}
         for setting in SETTINGS:
             if args.afterstate_only and (setting is None or setting[1] != AFTERSTATE):
                 continue
@@ -104,12 +107,21 @@ def main() -> None:
             if label not in done and checkpoint_of(agent, setting).exists():
                 value = validation(agent, setting)
                 print(f"{agent} {label}: {100 * value:.2f}%", flush=True)
-                record(out, agent, label, value)
+                record(out, agent, label, value, fitted)
 
 
-def record(out: Path, agent: str, label: str, value: float) -> None:
+def afterstate_digest(agent: str) -> str | None:
+    """SHA-256 of the agent's fitted afterstate copy (None without one)."""
+    from afterstate_fit import file_sha256
+
+    path = checkpoint_of(agent, (None, AFTERSTATE, None))
+    return file_sha256(path) if path.exists() else None
+
+
+def record(out: Path, agent: str, label: str, value: float, afterstate_sha256: str | None) -> None:
     """Adds one validation to the results file (several processes may sweep different agents:
-    merged with what the file holds now, under a lock)."""
+    merged with what the file holds now, under a lock); the afterstate settings' results are
+    those of the fitted network ``afterstate_sha256`` (a refit drops the others')."""
     from binpack.io import write_atomic
 
     with open(Path(tempfile.gettempdir()) / "binpack-search-sweep.lock", "w") as lock:
@@ -118,7 +130,10 @@ def record(out: Path, agent: str, label: str, value: float) -> None:
         entry = merged.setdefault(agent, {"validation": {}})
         if entry.get("sequences") != SEQUENCES:  # validated another way: those numbers go
             entry["validation"] = {}
-        entry.update(dataset=AGENTS[agent][0], orientations=AGENTS[agent][1], sequences=SEQUENCES)
+        if entry.get("afterstate_sha256") != afterstate_sha256:
+            entry["validation"] = {k: v for k, v in entry["validation"].items() if AFTERSTATE not in k}
+        entry.update(dataset=AGENTS[agent][0], orientations=AGENTS[agent][1], sequences=SEQUENCES,
+                     afterstate_sha256=afterstate_sha256)
         entry["validation"][label] = value
         # in SETTINGS order, whatever order they were run in
         order = ["plain" if setting is None else label_of(setting) for setting in SETTINGS]

@@ -715,3 +715,19 @@ def test_centred_values_subtract_each_states_mean_over_its_valid_afterstates():
     values = torch.tensor([[1.0, 2.0, 6.0], [4.0, 9.0, 9.0]])
     valid = torch.tensor([[True, True, True], [True, False, False]])
     assert torch.equal(centred(values, valid), torch.tensor([[-2.0, -1.0, 3.0], [0.0, 0.0, 0.0]]))
+
+
+def test_search_sweep_drops_the_afterstate_results_of_a_refitted_network(tmp_path):
+    search_sweep = experiment_script("search_sweep")
+    out, agent = tmp_path / "sweep.json", "checkpoints/zhao-cut2.pt"
+    search_sweep.record(out, agent, "plain", 0.66, "first")
+    search_sweep.record(out, agent, "top 5, afterstate value, actor weight 0.03", 0.67, "first")
+    search_sweep.record(out, agent, "top 5, 4 probes, actor weight 0.1", 0.675, "first")
+    kept = json.loads(out.read_text())[agent]
+    assert list(kept["validation"]) == ["plain", "top 5, 4 probes, actor weight 0.1",
+                                        "top 5, afterstate value, actor weight 0.03"]
+    search_sweep.record(out, agent, "top 8, afterstate value, actor weight 0.1", 0.668, "second")
+    refitted = json.loads(out.read_text())[agent]
+    assert refitted["afterstate_sha256"] == "second"
+    assert refitted["validation"] == {"plain": 0.66, "top 5, 4 probes, actor weight 0.1": 0.675,
+                                      "top 8, afterstate value, actor weight 0.1": 0.668}
