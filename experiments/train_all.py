@@ -185,6 +185,13 @@ def runs() -> dict[str, list[str]]:
     return {name: [*overrides, f"collector.total_frames={BUDGET.get(name, FRAMES)}"] for name, overrides in table.items()}
 
 
+def source_runs(overrides: list[str]) -> list[str]:
+    """The runs of this table whose checkpoints a run's overrides read (``init_from`` or
+    ``loss.teacher.policy`` under ``outputs/runs/<run>/``)."""
+    reads = [o.split("=", 1)[1] for o in overrides if o.startswith(("init_from=", "loss.teacher.policy="))]
+    return [Path(path).parts[2] for path in reads if Path(path).parts[:2] == ("outputs", "runs")]
+
+
 def fork(name: str) -> None:
     """A fork's folder, before its first start: the finished parent's checkpoints and CSV logs
     (copied under a temporary name first, so an interrupted copy is redone)."""
@@ -219,10 +226,10 @@ def main() -> None:
     table = runs()
     queue = [(name, overrides) for name, overrides in table.items() if not args.only or name in args.only]
     queue = [(n, o) for n, o in queue if not finished(n, o)]
-    for name, _ in queue:  # a fork waits for its parent: it must be finished or on its way
-        parent = FORKS.get(name, (None,))[0]
-        if parent and not finished(parent, table[parent]) and parent not in [n for n, _ in queue]:
-            raise SystemExit(f"train_all: {name} goes on from {parent}, which is not finished; add --only {parent}")
+    for name, overrides in queue:  # a fork, or a run reading another's best.pt, needs that run finished or queued
+        for parent in [FORKS[name][0]] * (name in FORKS) + source_runs(overrides):
+            if not finished(parent, table[parent]) and parent not in [n for n, _ in queue]:
+                raise SystemExit(f"train_all: {name} reads {parent}, which is not finished; add --only {parent}")
     running: list[tuple[str, subprocess.Popen]] = []
     stop = threading.Event()  # set by SIGTERM (or SIGINT, unless ignored): no new runs, the running ones stopped
     for signum in (signal.SIGTERM, signal.SIGINT):

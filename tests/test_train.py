@@ -312,8 +312,11 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
     for name, cfg in configs.items():
         start = cfg.optim.anneal_from_frames
         assert start is None or 0 <= start < cfg.collector.total_frames, name
-        if cfg.init_from is not None:  # the source checkpoint fits the run's networks
-            probe = make_env(cfg, batch_size=1)
+        for parent in train_all.source_runs(runs[name]):  # another run's best.pt: trained before it
+            assert list(runs).index(parent) < list(runs).index(name), (name, parent)
+            assert configs[parent].env == cfg.env, (name, parent)
+        if cfg.init_from is not None and not train_all.source_runs([f"init_from={cfg.init_from}"]):
+            probe = make_env(cfg, batch_size=1)  # a shipped checkpoint: it fits the run's networks
             init_weights(ROOT / cfg.init_from, *make_agent(cfg, probe), agent_config(cfg), run_config(cfg, probe))
     for name, (parent, _) in train_all.FORKS.items():  # a fork goes on in its parent's env, past its end
         assert configs[name].env == configs[parent].env, name
