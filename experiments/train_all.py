@@ -227,7 +227,7 @@ def main() -> None:
     queue = [(name, overrides) for name, overrides in table.items() if not args.only or name in args.only]
     queue = [(n, o) for n, o in queue if not finished(n, o)]
     for name, overrides in queue:  # a fork, or a run reading another's best.pt, needs that run finished or queued
-        for parent in [FORKS[name][0]] * (name in FORKS) + source_runs(overrides):
+        for parent in ([FORKS[name][0]] if name in FORKS else []) + source_runs(overrides):
             if not finished(parent, table[parent]) and parent not in [n for n, _ in queue]:
                 raise SystemExit(f"train_all: {name} reads {parent}, which is not finished; add --only {parent}")
     running: list[tuple[str, subprocess.Popen]] = []

@@ -734,3 +734,14 @@ def test_search_sweep_drops_the_afterstate_results_of_a_refitted_network(tmp_pat
     assert refitted["afterstate_sha256"] == "second"
     assert refitted["validation"] == {"plain": 0.66, "top 5, 4 probes, actor weight 0.1": 0.675,
                                       "top 8, afterstate value, actor weight 0.1": 0.668}
+
+
+def test_train_all_refuses_a_run_reading_an_unfinished_runs_checkpoint(tmp_path):
+    child = [*TINY, *ZHAO, "init_from=outputs/runs/parent/best.pt", "collector.total_frames=64"]
+    script = (f"import sys; sys.path.insert(0, {str(ROOT / 'experiments')!r}); import pathlib, train_all; "
+              f"train_all.ROOT = pathlib.Path({str(tmp_path)!r}); "
+              f"train_all.runs = lambda: {{'parent': ['collector.total_frames=64'], 'child': {child!r}}}; "
+              "sys.argv = ['train_all', '--only', 'child']; train_all.main()")
+    result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert result.returncode == 1 and "child reads parent, which is not finished" in result.stderr, result.stderr[-2000:]
+    assert not (tmp_path / "outputs" / "runs" / "child").exists()
