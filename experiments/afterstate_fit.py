@@ -34,12 +34,6 @@ ROOT = Path(__file__).resolve().parents[1]
 TRAINING_SEED = 20261218  # the generator's seed for the fitted states (validation: 7777)
 
 
-def file_sha256(path: Path) -> str:
-    import hashlib
-
-    return hashlib.sha256(path.read_bytes()).hexdigest()
-
-
 def afterstate_path(checkpoint: Path) -> Path:
     """Where the fitted copy of ``checkpoint`` goes: ``outputs/afterstate/<run>.pt`` for a run's
     ``best.pt``, ``outputs/afterstate/<stem>.pt`` for a shipped checkpoint."""
@@ -68,7 +62,6 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
     from binpack.checkpoint import policy_from_checkpoint
-    from binpack.envs.geometry import place_boxes
     from binpack.heuristics.base import item_types_of, probe_items
 
     env = agent_env(path, batch, seed)
@@ -81,16 +74,12 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             acted = actor(td.clone())
         live = ~td["done"].view(-1)
-        chosen = acted["logits"][live].topk(top_k, 1).indices
-        feasible = td["action_mask"][live].gather(1, chosen)
-        n = len(chosen)
-        box = td["candidates"][live].long().gather(1, chosen.unsqueeze(-1).expand(-1, -1, 6)).reshape(-1, 6)
-        x, y, z, lx, ly, lz = box.unbind(-1)
-        after = place_boxes(td["height_map"][live].long().repeat_interleave(top_k, 0), x, y, lx, ly, z + lz)
+        chosen, feasible, _, after = search.top_afterstates(td[live], acted["logits"][live])
+        n, k = chosen.shape
         draw += 1
         search.probes = probe_items(types, probes, seed * 1000 + draw)
-        value = search.next_state_values(after).mean(1).view(n, top_k)
-        maps.append(after.view(n, top_k, *after.shape[1:]).to(torch.int16))
+        value = search.next_state_values(after).mean(1).view(n, k)
+        maps.append(after.view(n, k, *after.shape[1:]).to(torch.int16))
         targets.append(torch.where(feasible, value, 0.0))
         valid.append(feasible)
         td = env.step(acted)["next"]
@@ -159,7 +148,9 @@ def fit(maps, targets, valid, container, epochs: int, seed: int, level_weight: f
 def main() -> None:
     import torch
 
-    from binpack.checkpoint import with_afterstate
+    from common import file_sha256
+
+    from binpack.checkpoint import load_checkpoint, with_afterstate
     from binpack.io import write_atomic
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -193,7 +184,8 @@ def main() -> None:
             {"collection": collection, "maps": maps, "targets": targets, "valid": valid}, temporary))
     collected = time.perf_counter() - started
     network = {"channels": args.channels, "embedding": args.embedding, "hidden": args.hidden}
-    value, metrics = fit(maps, targets, valid, agent_env(path, 1, 0).container, args.epochs, args.seed, **network)
+    container = load_checkpoint(path)["env"]["container"]
+    value, metrics = fit(maps, targets, valid, container, args.epochs, args.seed, **network)
     record = {"source": str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path),
               "states": args.states, "afterstates": int(valid.sum()), "top_k": args.top_k, "probes": args.probes,
               "seed": args.seed, "epochs": args.epochs, "network": network, **metrics, "collect_s": collected,

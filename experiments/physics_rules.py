@@ -19,7 +19,6 @@ checkpoint has changed since, so calls with different ``--policies`` or ``--num`
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import time
 from pathlib import Path
@@ -64,8 +63,10 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
 
 def checkpoint_digest(policy: str) -> str | None:
     """The SHA-256 of a checkpoint policy's file (None for a heuristic)."""
+    from common import file_sha256
+
     path = ROOT / policy
-    return hashlib.sha256(path.read_bytes()).hexdigest() if policy.endswith(".pt") and path.exists() else None
+    return file_sha256(path) if policy.endswith(".pt") and path.exists() else None
 
 
 def label(policy: str) -> str:

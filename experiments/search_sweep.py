@@ -45,12 +45,16 @@ SETTINGS += [(top_k, AFTERSTATE, weight) for top_k in (5, 8) for weight in (0.03
 SEQUENCES = 1000
 
 
-def checkpoint_of(agent: str, setting=None) -> Path:
-    """The agent's checkpoint; for an afterstate setting, its copy with the fitted network."""
+def checkpoint_of(agent: str, afterstate: bool = False) -> Path:
+    """The agent's checkpoint; with ``afterstate``, its copy with the fitted network."""
     from afterstate_fit import afterstate_path
 
     path = ROOT / agent if agent.endswith(".pt") else ROOT / "outputs" / "runs" / agent / "best.pt"
-    return afterstate_path(path) if setting is not None and setting[1] == AFTERSTATE else path
+    return afterstate_path(path) if afterstate else path
+
+
+def uses_afterstate(setting) -> bool:
+    return setting is not None and setting[1] == AFTERSTATE
 
 
 def label_of(setting) -> str:
@@ -77,7 +81,7 @@ def validation(agent: str, setting) -> float:
 
     dataset, orientations = AGENTS[agent]
     env = validation_env(dataset, orientations, "zhao", batch_size=250)
-    policy = policy_from_checkpoint(checkpoint_of(agent, setting), env, search=search_options(setting))
+    policy = policy_from_checkpoint(checkpoint_of(agent, uses_afterstate(setting)), env, search=search_options(setting))
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)
     return sum(r.utilization for r in records) / len(records)
 
@@ -101,10 +105,10 @@ def main() -> None:
         if fitted != earlier.get("afterstate_sha256"):  # refitted (or gone): its settings are validated again
             done = {label for label in done if AFTERSTATE not in label}
         for setting in SETTINGS:
-            if args.afterstate_only and (setting is None or setting[1] != AFTERSTATE):
+            if args.afterstate_only and not uses_afterstate(setting):
                 continue
             label = "plain" if setting is None else label_of(setting)
-            if label not in done and checkpoint_of(agent, setting).exists():
+            if label not in done and checkpoint_of(agent, uses_afterstate(setting)).exists():
                 value = validation(agent, setting)
                 print(f"{agent} {label}: {100 * value:.2f}%", flush=True)
                 record(out, agent, label, value, fitted)
@@ -112,9 +116,9 @@ def main() -> None:
 
 def afterstate_digest(agent: str) -> str | None:
     """SHA-256 of the agent's fitted afterstate copy (None without one)."""
-    from afterstate_fit import file_sha256
+    from common import file_sha256
 
-    path = checkpoint_of(agent, (None, AFTERSTATE, None))
+    path = checkpoint_of(agent, afterstate=True)
     return file_sha256(path) if path.exists() else None
 
 

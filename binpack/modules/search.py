@@ -135,15 +135,24 @@ class CriticLookahead(PackingModule):
             action = self._search(td)
         return {"action": action.clone()}
 
-    def _search(self, td: TensorDictBase) -> torch.Tensor:
-        n = td.shape[0]
-        logits = self.logits.compute(td)["logits"]
+    def top_afterstates(self, td: TensorDictBase, logits: torch.Tensor):
+        """The afterstates the search values: for the ``k = min(top_k, K)`` highest ``logits``
+        (n, K) of each state, ``chosen`` (n, k) candidate indices, ``feasible`` (n, k), the placed
+        boxes (n * k, 6: x, y, z, lx, ly, lz) and the afterstate height maps (n * k, L, W)."""
         k = min(self.top_k, logits.shape[1])
         _, chosen = logits.topk(k, 1)
         feasible = td["action_mask"].gather(1, chosen)
         box = td["candidates"].long().gather(1, chosen.unsqueeze(-1).expand(-1, -1, 6)).reshape(-1, 6)
         x, y, z, lx, ly, lz = box.unbind(-1)
         after = place_boxes(td["height_map"].long().repeat_interleave(k, 0), x, y, lx, ly, z + lz)
+        return chosen, feasible, box, after
+
+    def _search(self, td: TensorDictBase) -> torch.Tensor:
+        n = td.shape[0]
+        logits = self.logits.compute(td)["logits"]
+        chosen, feasible, box, after = self.top_afterstates(td, logits)
+        k = chosen.shape[1]
+        lx, ly, lz = box[:, 3:].unbind(-1)
         if self.afterstate is None:
             values = self._next_state_values(after).mean(-1)
         else:
