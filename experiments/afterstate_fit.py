@@ -64,6 +64,7 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
     from binpack.checkpoint import policy_from_checkpoint
     from binpack.heuristics.base import item_types_of, probe_items
 
+    torch.manual_seed(seed)  # the actor's sampling: the same arguments collect the same states
     env = agent_env(path, batch, seed)
     actor = policy_from_checkpoint(path, env)
     search = policy_from_checkpoint(path, env, search={"top_k": top_k, "samples": probes})
@@ -171,8 +172,9 @@ def main() -> None:
     path = args.checkpoint if args.checkpoint.is_absolute() else ROOT / args.checkpoint
     out = args.out or afterstate_path(path)
     started = time.perf_counter()
+    # "sampling_seeded": targets cached before the actor's sampling was seeded are collected again
     collection = {"states": args.states, "top_k": args.top_k, "probes": args.probes, "batch": args.batch,
-                  "seed": args.seed, "source_sha256": file_sha256(path)}
+                  "seed": args.seed, "sampling_seeded": True, "source_sha256": file_sha256(path)}
     cache = out.with_suffix(".targets.pt")
     cached = torch.load(cache, weights_only=True) if cache.exists() else {}
     if cached.get("collection") == collection:
