@@ -66,7 +66,19 @@ def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None
         payload["rng"] = rng
     if afterstate is not None:
         payload["afterstate"] = afterstate
-    write_atomic(path, lambda temporary: torch.save(payload, temporary))
+    _write(path, payload)
+
+
+def _write(path, payload: dict) -> None:
+    """``torch.save`` through an open file, atomically: the zip's folder is then named
+    ``archive``, not after the temporary file, so the same payload always makes the same bytes
+    (an export again of an unchanged run keeps its SHA-256, which caches and records key on)."""
+
+    def save(temporary: Path) -> None:
+        with open(temporary, "wb") as stream:
+            torch.save(payload, stream)
+
+    write_atomic(path, save)
 
 
 def load_checkpoint(path) -> dict:
@@ -210,7 +222,7 @@ def with_afterstate(source, target, afterstate, fit: dict) -> None:
     (an :class:`~binpack.modules.afterstate.AfterstateValue`) and ``fit``, what it was fitted on."""
     payload = load_checkpoint(source)
     payload["afterstate"] = {"config": afterstate.config(), "weights": afterstate.state_dict(), "fit": dict(fit)}
-    write_atomic(target, lambda temporary: torch.save(payload, temporary))
+    _write(target, payload)
 
 
 def _weights(actor):

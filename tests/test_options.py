@@ -49,6 +49,15 @@ def test_export_keeps_float32_weights_unless_half(tiny_diffusion_checkpoint, tmp
     assert policy_from_checkpoint(target, env)(env.reset())["action"].shape == (1,)
 
 
+def test_an_export_again_of_the_same_checkpoint_writes_the_same_bytes(tiny_diffusion_checkpoint, tmp_path):
+    """Records key on the shipped files' SHA-256 (physics caches, the afterstate fit's targets):
+    the archive must not carry the name of the temporary file it was written through."""
+    path, _ = tiny_diffusion_checkpoint
+    export(path, tmp_path / "a.pt")
+    export(path, tmp_path / "b.pt")
+    assert (tmp_path / "a.pt").read_bytes() == (tmp_path / "b.pt").read_bytes()
+
+
 def test_the_schedule_length_of_a_checkpoint_is_not_an_option(tiny_diffusion_checkpoint):
     path, env = tiny_diffusion_checkpoint
     policy_from_checkpoint(path, env, sampler="ddim", sample_steps=2)
