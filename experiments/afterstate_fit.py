@@ -16,9 +16,9 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
    states, R^2 0.98, but not their order within a state: its search gained a third of the probe
    search's points), plus a small term for each state's mean; a tenth of the states is held out;
 4. write the agent's checkpoint plus W (``afterstate`` entry, with what it was fitted on and the
-   held-out metrics) to ``--out`` (default ``outputs/afterstate/<name>.pt``). The collected
-   targets are kept beside it (``.targets.pt``) and reused by a refit with the same collection
-   arguments.
+   held-out metrics) to ``--out`` (default: ``afterstate_path``, ``checkpoints/afterstate/`` for a
+   shipped checkpoint). The collected targets are kept (``targets_path``) and reused by a refit
+   with the same collection arguments.
 
     python experiments/afterstate_fit.py --checkpoint checkpoints/zhao-cut2.pt [--states 12000]
 """
@@ -35,10 +35,19 @@ TRAINING_SEED = 20261218  # the generator's seed for the fitted states (validati
 
 
 def afterstate_path(checkpoint: Path) -> Path:
-    """Where the fitted copy of ``checkpoint`` goes: ``outputs/afterstate/<run>.pt`` for a run's
-    ``best.pt``, ``outputs/afterstate/<stem>.pt`` for a shipped checkpoint."""
+    """Where the fitted copy of ``checkpoint`` goes: ``checkpoints/afterstate/<stem>.pt`` (shipped
+    beside it) for a shipped checkpoint, ``outputs/afterstate/<run>.pt`` for a run's ``best.pt``."""
+    if checkpoint.parent == ROOT / "checkpoints":
+        return ROOT / "checkpoints" / "afterstate" / checkpoint.name
     name = checkpoint.parent.name if checkpoint.name == "best.pt" else checkpoint.stem
     return ROOT / "outputs" / "afterstate" / f"{name}.pt"
+
+
+def targets_path(out: Path) -> Path:
+    """Where the collected targets of the fitted copy ``out`` are kept: beside it
+    (``<name>.targets.pt``), or in ``outputs/afterstate/`` for a shipped one (tens of MB, not shipped)."""
+    folder = ROOT / "outputs" / "afterstate" if out.parent == ROOT / "checkpoints" / "afterstate" else out.parent
+    return folder / f"{out.stem}.targets.pt"
 
 
 def agent_env(path: Path, batch_size: int, seed: int):
@@ -175,13 +184,13 @@ def main() -> None:
     # "sampling_seeded": targets cached before the actor's sampling was seeded are collected again
     collection = {"states": args.states, "top_k": args.top_k, "probes": args.probes, "batch": args.batch,
                   "seed": args.seed, "sampling_seeded": True, "source_sha256": file_sha256(path)}
-    cache = out.with_suffix(".targets.pt")
+    cache = targets_path(out)
     cached = torch.load(cache, weights_only=True) if cache.exists() else {}
     if cached.get("collection") == collection:
         maps, targets, valid = cached["maps"], cached["targets"], cached["valid"]
     else:
         maps, targets, valid = afterstate_targets(path, args.states, args.top_k, args.probes, args.batch, args.seed)
-        out.parent.mkdir(parents=True, exist_ok=True)
+        cache.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(cache, lambda temporary: torch.save(
             {"collection": collection, "maps": maps, "targets": targets, "valid": valid}, temporary))
     collected = time.perf_counter() - started
@@ -189,6 +198,7 @@ def main() -> None:
     container = load_checkpoint(path)["env"]["container"]
     value, metrics = fit(maps, targets, valid, container, args.epochs, args.seed, **network)
     record = {"source": str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path),
+              "source_sha256": collection["source_sha256"],
               "states": args.states, "afterstates": int(valid.sum()), "top_k": args.top_k, "probes": args.probes,
               "seed": args.seed, "epochs": args.epochs, "network": network, **metrics, "collect_s": collected,
               "fit_s": time.perf_counter() - started - collected}

@@ -3,7 +3,8 @@
 For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/best.pt``, and the
 shipped agents' committed exports where their run folders are not here):
 export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/<name>.pt``
-for the six shipped ones (``paper-*``, ``zhao-*``; ``SHIPPED`` names the run of each), then
+for the shipped ones (``paper-*``, ``zhao-*``, and ``zhao2-rs`` / ``zhao2-cut2``, Zhao's setting with 2
+orientations; ``SHIPPED`` names the run of each), then
 evaluate it through the harness with the chain it was trained with, with decision-time critic search
 (:class:`binpack.modules.search.CriticLookahead`; "weighted critic search": the actor's top 5 and its
 log-probability in the score, the PPO agents' setting, run by default on PPO agents only) and,
@@ -23,9 +24,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 # run -> the shipped checkpoint it is exported to (checkpoints/<name>.pt): per env config the run
 # with the best validation (in Zhao's CUT sets, PPO with the same diffusion actor; CUT-2 its
-# continuation with annealed learning rates)
+# continuation with annealed learning rates); with 2 orientations (zhao2-*) the exact-ratio
+# fine-tunings of RS and CUT-2, the agents of the afterstate search (no zhao2-cut1: none of its
+# runs reached Zhao et al.'s number, with any search)
 SHIPPED = {"paper-rs": "paper-rs", "paper-cut1": "paper-cut1", "paper-cut2": "paper-cut2", "zhao-rs": "zhao-rs",
-           "zhao-cut1-ppo-diffusion": "zhao-cut1", "zhao-cut2-ppo-diffusion-anneal": "zhao-cut2"}
+           "zhao-cut1-ppo-diffusion": "zhao-cut1", "zhao-cut2-ppo-diffusion-anneal": "zhao-cut2",
+           "zhao2-rs-ppo-diffusion-transfer-exact": "zhao2-rs", "zhao2-cut2-ppo-diffusion-transfer-exact": "zhao2-cut2"}
 VARIANTS = {
     "trained chain": {},
     "DDPM T=100": {"sampler": "ddpm"},
@@ -42,9 +46,9 @@ VARIANTS = {
        for samples, probes in ((4, ""), (2, ", 2 probes")) for weight in (0.03, 0.1, 0.3)},
     # the same search with the agent's fitted afterstate value network in place of the probes
     # (experiments/afterstate_fit.py: evaluated on that copy of the checkpoint, where there is one)
-    **{f"afterstate search top {top_k} {weight}": {"search": {"top_k": top_k, "afterstate": True,
+    **{f"afterstate search top {top_k} {weight:g}": {"search": {"top_k": top_k, "afterstate": True,
                                                               "actor_weight": weight}}
-       for top_k in (5, 8) for weight in (0.03, 0.1, 0.3)},
+       for top_k, weight in [(k, w) for k in (5, 8) for w in (0.03, 0.1, 0.3)] + [(5, 0.01), (5, 0.0)]},
 }
 DIFFUSION_ONLY = ("DDPM T=100", "best of 8")
 

@@ -96,17 +96,18 @@ def paper_table() -> str:
     return HEADER + "\n".join(rows) + "\n"
 
 
-# the PPO agents the weighted search ran on (the shipped 1-orientation ones; with 2 orientations the
-# RS fine-tuning, the CUT-1 one with 8 epochs and the exact-ratio CUT-2 one), and each one's actor
-# weight: the best validation, the same at every top_k and probe count (experiments/search_sweep.py)
+# the PPO agents the weighted search ran on (the shipped ones: with 1 orientation CUT-1 and CUT-2, with
+# 2 orientations RS and CUT-2, the exact-ratio fine-tunings; and the CUT-1 one with 8 epochs), and
+# each one's actor weight: the best validation, the same at every top_k and probe count
+# (experiments/search_sweep.py)
 SEARCH_RUNS = {"zhao": {"cut1": "zhao-cut1-ppo-diffusion", "cut2": "zhao-cut2-ppo-diffusion-anneal"},
-               "zhao2": {"rs": "zhao2-rs-ppo-diffusion-transfer", "cut1": "zhao2-cut1-ppo-diffusion-transfer-epochs8",
+               "zhao2": {"rs": "zhao2-rs-ppo-diffusion-transfer-exact", "cut1": "zhao2-cut1-ppo-diffusion-transfer-epochs8",
                          "cut2": "zhao2-cut2-ppo-diffusion-transfer-exact"}}
 SEARCH_WEIGHTS = {"zhao": {"cut1": 0.3, "cut2": 0.1}, "zhao2": {"rs": 0.03, "cut1": 0.1, "cut2": 0.03}}
 # the same search with a fitted afterstate value network in place of the probes
 # (experiments/afterstate_fit.py), on the agents it was fitted for; top 5, each agent's actor weight
 # chosen on validation the same way
-AFTERSTATE_WEIGHTS = {"zhao": {"cut2": 0.03}, "zhao2": {"rs": 0.03, "cut2": 0.03}}
+AFTERSTATE_WEIGHTS = {"zhao": {"cut2": 0.1}, "zhao2": {"rs": 0.03, "cut2": 0.03}}
 
 
 def search_variant(top_k: int, samples: int, actor_weight: float) -> str:

@@ -9,7 +9,8 @@ agent is validated on 1,000 generated sequences of its dataset (seed 7777, as
 setting of ``SETTINGS``. Results go to ``results/search_sweep.json``; a setting is chosen for
 the test files (``experiments/evaluate_agents.py``) from these numbers alone.
 
-    python experiments/search_sweep.py [--only zhao2-rs-ppo-diffusion-transfer ...] [--rerun] [--afterstate-only]
+    python experiments/search_sweep.py [--only checkpoints/zhao2-rs.pt ...] [--rerun] [--afterstate-only]
+        [--settings plain "top 5, 4 probes, actor weight 0.1" ...]
 
 An agent's settings already in the results file (validated on as many sequences) are kept, not
 run again (a sweep stopped midway resumes), unless ``--rerun``. The settings whose ``samples`` is
@@ -30,9 +31,12 @@ import torch
 
 ROOT = Path(__file__).resolve().parents[1]
 # run (outputs/runs/<run>/best.pt) or shipped checkpoint -> (dataset, orientations)
+# (the first two runs' best.pt are gone with an earlier session's outputs/: their rows stay in the
+# results file; the shipped zhao2-* agents are those runs' "-exact" fine-tunings, trained again)
 AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusion-transfer-exact": ("cut2", 2),
           "zhao2-cut1-ppo-diffusion-transfer-epochs8": ("cut1", 2), "checkpoints/zhao-cut2.pt": ("cut2", 1),
-          "checkpoints/zhao-cut1.pt": ("cut1", 1)}
+          "checkpoints/zhao-cut1.pt": ("cut1", 1), "checkpoints/zhao2-rs.pt": ("rs", 2),
+          "checkpoints/zhao2-cut2.pt": ("cut2", 2)}
 # (top_k, samples, actor_weight); None: the plain policy
 # (top 3, 2 or 4 probes: the smaller searches, for the 10 ms decision budget on slower CPUs)
 SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3),
@@ -42,6 +46,7 @@ SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.
             (8, 4, 0.05), (8, 4, 0.1)]  # more candidates, the same
 AFTERSTATE = "afterstate"  # in place of a number of probes: the fitted afterstate value network
 SETTINGS += [(top_k, AFTERSTATE, weight) for top_k in (5, 8) for weight in (0.03, 0.1, 0.3)]
+SETTINGS += [(5, AFTERSTATE, 0.01), (5, AFTERSTATE, 0.0)]  # below the smallest weight, which validated best
 SEQUENCES = 1000
 
 
@@ -91,12 +96,18 @@ def main() -> None:
     parser.add_argument("--only", nargs="*", choices=list(AGENTS))
     parser.add_argument("--rerun", action="store_true", help="validate every setting again")
     parser.add_argument("--afterstate-only", action="store_true", help="only the afterstate-value settings")
+    parser.add_argument("--settings", nargs="*", choices=["plain", *(label_of(s) for s in SETTINGS if s)],
+                        help="only these settings (default: all)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     out = ROOT / "experiments" / "results" / "search_sweep.json"
     for agent in args.only or AGENTS:
         if not checkpoint_of(agent).exists():
-            raise SystemExit(f"{checkpoint_of(agent)} is missing: train the run first (experiments/train_all.py)")
+            message = f"{checkpoint_of(agent)} is missing: train the run first (experiments/train_all.py)"
+            if args.only:
+                raise SystemExit(message)
+            print(f"skip {agent}: {message}", flush=True)
+            continue
         earlier = json.loads(out.read_text()).get(agent, {}) if out.exists() else {}
         # resume only what was validated the same way
         same = not args.rerun and earlier.get("sequences") == SEQUENCES
@@ -108,6 +119,8 @@ def main() -> None:
             if args.afterstate_only and not uses_afterstate(setting):
                 continue
             label = "plain" if setting is None else label_of(setting)
+            if args.settings is not None and label not in args.settings:
+                continue
             if label not in done and checkpoint_of(agent, uses_afterstate(setting)).exists():
                 value = validation(agent, setting)
                 print(f"{agent} {label}: {100 * value:.2f}%", flush=True)

@@ -298,7 +298,7 @@ def test_every_experiment_preset_builds_its_agent_and_loss(preset):
 
 def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoint_names_one():
     """experiments/train_all.py's overrides compose (a renamed config key fails here, not two
-    hours into a run), and evaluate_agents.SHIPPED maps six of its runs onto the six shipped
+    hours into a run), and evaluate_agents.SHIPPED maps its runs onto the eight shipped
     checkpoints, each trained in the env of the checkpoint's name."""
     from hydra import compose, initialize_config_dir
 
@@ -322,7 +322,7 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
         assert configs[name].env == configs[parent].env, name
         assert configs[name].collector.total_frames > configs[parent].collector.total_frames, name
     assert sorted(evaluate_agents.SHIPPED.values()) == sorted(
-        f"{s}-{d}" for s in ("paper", "zhao") for d in ("rs", "cut1", "cut2"))
+        [f"{s}-{d}" for s in ("paper", "zhao") for d in ("rs", "cut1", "cut2")] + ["zhao2-rs", "zhao2-cut2"])
     for run, checkpoint in evaluate_agents.SHIPPED.items():
         setting, dataset = checkpoint.split("-")
         env = configs[run].env
@@ -711,6 +711,17 @@ def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_
     assert second.returncode == 0, second.stderr[-3000:]
     assert json.loads(second.stdout)["collect_s"] < 1.0
     assert torch.equal(torch.load(out.with_suffix(".targets.pt"), weights_only=True)["targets"], targets)
+
+
+def test_a_shipped_checkpoints_fitted_copy_ships_beside_it_and_its_targets_stay_in_outputs():
+    fit = experiment_script("afterstate_fit")
+    shipped = fit.afterstate_path(ROOT / "checkpoints" / "zhao2-rs.pt")
+    assert shipped == ROOT / "checkpoints" / "afterstate" / "zhao2-rs.pt"
+    assert fit.targets_path(shipped) == ROOT / "outputs" / "afterstate" / "zhao2-rs.targets.pt"
+    run = fit.afterstate_path(ROOT / "outputs" / "runs" / "zhao2-cut1-ppo-diffusion-transfer-epochs8" / "best.pt")
+    assert run == ROOT / "outputs" / "afterstate" / "zhao2-cut1-ppo-diffusion-transfer-epochs8.pt"
+    assert fit.targets_path(run) == run.with_suffix(".targets.pt")
+    assert fit.targets_path(Path("/tmp/x/fitted.pt")) == Path("/tmp/x/fitted.targets.pt")
 
 
 def test_centred_values_subtract_each_states_mean_over_its_valid_afterstates():
