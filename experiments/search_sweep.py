@@ -15,8 +15,8 @@ the test files (``experiments/evaluate_agents.py``) from these numbers alone.
 An agent's settings already in the results file (validated on as many sequences) are kept, not
 run again (a sweep stopped midway resumes), unless ``--rerun``. The settings whose ``samples`` is
 ``AFTERSTATE`` value the afterstates with the agent's fitted afterstate value network instead of
-probe items (``experiments/afterstate_fit.py`` writes ``outputs/afterstate/<agent>.pt``); they
-are skipped for an agent without one.
+probe items (the copy ``experiments/afterstate_fit.py`` writes: ``checkpoints/afterstate/`` for a
+shipped agent); they are skipped for an agent without one.
 """
 
 from __future__ import annotations
