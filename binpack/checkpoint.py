@@ -32,7 +32,7 @@ from pathlib import Path
 import torch
 
 from binpack.config import SHAPE_KEYS  # env keywords a policy's networks depend on: a mismatch cannot be evaluated
-from binpack.io import write_atomic
+from binpack.io import save_torch
 from binpack.modules.policy import logits_module_of
 from binpack.modules.search import CriticLookahead
 
@@ -66,19 +66,7 @@ def save_checkpoint(path, *, env_config, agent, config, actor, critic, loss=None
         payload["rng"] = rng
     if afterstate is not None:
         payload["afterstate"] = afterstate
-    _write(path, payload)
-
-
-def _write(path, payload: dict) -> None:
-    """``torch.save`` through an open file, atomically: the zip's folder is then named
-    ``archive``, not after the temporary file, so the same payload always makes the same bytes
-    (an export again of an unchanged run keeps its SHA-256, which caches and records key on)."""
-
-    def save(temporary: Path) -> None:
-        with open(temporary, "wb") as stream:
-            torch.save(payload, stream)
-
-    write_atomic(path, save)
+    save_torch(path, payload)
 
 
 def load_checkpoint(path) -> dict:
@@ -222,7 +210,7 @@ def with_afterstate(source, target, afterstate, fit: dict) -> None:
     (an :class:`~binpack.modules.afterstate.AfterstateValue`) and ``fit``, what it was fitted on."""
     payload = load_checkpoint(source)
     payload["afterstate"] = {"config": afterstate.config(), "weights": afterstate.state_dict(), "fit": dict(fit)}
-    _write(target, payload)
+    save_torch(target, payload)
 
 
 def _weights(actor):

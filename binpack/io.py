@@ -2,7 +2,8 @@
 
 :func:`write_atomic` writes to a temporary file beside the target (``.<name>.<random>``) and
 renames it into place, so a reader never sees a half-written file and an interrupted write
-leaves the previous version (and no temporary file) behind.
+leaves the previous version (and no temporary file) behind. :func:`save_torch` is its
+``torch.save`` form (checkpoints, ``.pt`` sequence files), the same object always the same bytes.
 
 Example:
     >>> import tempfile, pathlib
@@ -15,6 +16,9 @@ Example:
     'by a writer'
     >>> sorted(p.name for p in folder.iterdir())  # no temporary files left
     ['a', 'blob.bin', 'made.txt']
+    >>> first = save_torch(folder / "t1.pt", {"x": [1, 2]}).read_bytes()
+    >>> first == save_torch(folder / "t2.pt", {"x": [1, 2]}).read_bytes()  # the same object, the same bytes
+    True
 """
 
 from __future__ import annotations
@@ -51,3 +55,16 @@ def write_atomic(path: str | os.PathLike, content: Content) -> Path:
         if temporary.exists():
             temporary.unlink()
     return path
+
+
+def save_torch(path: str | os.PathLike, obj) -> Path:
+    """``torch.save(obj)`` to ``path`` atomically, written through an open file: the zip's folder
+    is then named ``archive``, not after the temporary file, so the same object always makes the
+    same bytes (records key on files' SHA-256: an export again of an unchanged run keeps it)."""
+    import torch  # here, not at the top: the module's text and bytes writers need no torch
+
+    def save(temporary: Path) -> None:
+        with open(temporary, "wb") as stream:
+            torch.save(obj, stream)
+
+    return write_atomic(path, save)

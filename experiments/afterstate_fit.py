@@ -161,7 +161,7 @@ def main() -> None:
     from common import file_sha256
 
     from binpack.checkpoint import load_checkpoint, with_afterstate
-    from binpack.io import write_atomic
+    from binpack.io import save_torch
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--checkpoint", type=Path, required=True)
@@ -190,9 +190,7 @@ def main() -> None:
         maps, targets, valid = cached["maps"], cached["targets"], cached["valid"]
     else:
         maps, targets, valid = afterstate_targets(path, args.states, args.top_k, args.probes, args.batch, args.seed)
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        write_atomic(cache, lambda temporary: torch.save(
-            {"collection": collection, "maps": maps, "targets": targets, "valid": valid}, temporary))
+        save_torch(cache, {"collection": collection, "maps": maps, "targets": targets, "valid": valid})
     collected = time.perf_counter() - started
     network = {"channels": args.channels, "embedding": args.embedding, "hidden": args.hidden}
     container = load_checkpoint(path)["env"]["container"]

@@ -31,7 +31,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from binpack.io import write_atomic
+from binpack.io import save_torch, write_atomic
 
 MAX_SIDE = 2**31 - 1  # the largest item side a sequence may hold (the env further needs it to fit)
 SUFFIXES = (".pt", ".json", ".npz")
@@ -135,8 +135,7 @@ def save_sequences(
         raise SequenceFileError(f"{path}: unknown sequence file suffix {path.suffix!r}; expected one of {SUFFIXES}")
     items, lengths, weights = validate_sequences(sequences, str(path))
     if path.suffix == ".pt":
-        write_atomic(path, lambda temporary: torch.save(
-            [[list(map(int, item[:3])) for item in seq] for seq in sequences], temporary))
+        save_torch(path, [[list(map(int, item[:3])) for item in seq] for seq in sequences])
     elif path.suffix == ".json":
         payload = {"sequences": [[list(item) for item in seq] for seq in sequences]}
         if container is not None:
