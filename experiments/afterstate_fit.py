@@ -51,22 +51,65 @@ def targets_path(out: Path) -> Path:
 
 
 def agent_env(path: Path, batch_size: int, seed: int):
-    """A :class:`~binpack.envs.PackingEnv` of the checkpoint's dataset and trained settings."""
+    """A :class:`~binpack.envs.PackingEnv` of the checkpoint's dataset and trained settings, its
+    reward scale included (the rollout targets' rewards are on the critic's scale)."""
     from binpack.checkpoint import load_checkpoint
     from binpack.compare import env_preset
     from binpack.config import env_kwargs
     from binpack.envs import PackingEnv
     from binpack.evaluate import trained_env
 
-    dataset = load_checkpoint(path)["config"]["env"]["dataset"]
+    payload = load_checkpoint(path)
+    dataset = payload["config"]["env"]["dataset"]
+    settings = env_kwargs(trained_env(env_kwargs(env_preset(dataset)), str(path)))
     return PackingEnv(batch_size=batch_size, items=dataset, seed=seed,
-                      **env_kwargs(trained_env(env_kwargs(env_preset(dataset)), str(path))))
+                      **{**settings, "reward_scale": payload["env"].get("reward_scale", 1.0)})
 
 
-def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: int, seed: int):
+def state_values(critic, td):
+    """(n,) the critic's value of the states ``td``: V for a state-value critic, the max over the
+    feasible candidates of the twin-min Q for a twin Q critic; 0 where the episode has ended."""
+    import torch
+
+    if hasattr(critic, "q_values"):
+        value = critic.q_values(td).min(1).values.masked_fill(~td["action_mask"], -torch.inf).amax(1)
+    else:
+        value = critic.compute(td)["state_value"].view(-1)
+    return torch.where(td["done"].view(-1), 0.0, value)
+
+
+def rollout_values(env, actor, state, actions, gamma: float, critic=None, horizon: int | None = None):
+    """(n,) the return after each of ``actions`` (n,) from the rows of ``state`` (``env.get_state()``
+    rows; ``env`` has n slots): the discounted sum of the rewards the actor, acting
+    deterministically, collects from the next item on (the action's own reward, which the search
+    adds itself, excluded; 0 where the action is infeasible or the episode ends with it). With a
+    ``horizon``, the actor plays that many items and the ``critic``'s value of the state it reaches
+    (:func:`state_values`) stands for the rest (horizon 0: the critic's value of the state with the
+    real next item)."""
+    import torch
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    td = env.set_state(state)
+    td["action"] = actions
+    td = env.step(td)["next"]
+    value, discount, played = torch.zeros(len(actions)), 1.0, 0
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        while not td["done"].all() and (horizon is None or played < horizon):
+            td = env.step(actor(td))["next"]
+            value += discount * td["reward"].view(-1)
+            discount, played = discount * gamma, played + 1
+        if horizon is not None:
+            value += discount * state_values(critic, td)
+    return value
+
+
+def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: int, seed: int,
+                       targets: str = "critic", horizon: int | None = None):
     """(maps (S, k, L, W) int16, targets (S, k), valid (S, k) bool) for ``states`` decisions:
-    the afterstates of the actor's top-k candidates, the critic's probe mean of each, and which
-    candidates are feasible (the others are padding)."""
+    the afterstates of the actor's top-k candidates, the value of each (``targets``: ``"critic"``,
+    the critic's probe mean; ``"rollout"``, the actor's own return from it on the episode's real
+    next items, to the end or over ``horizon`` items and the critic's value, :func:`rollout_values`),
+    and which candidates are feasible (the others are padding)."""
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -78,7 +121,8 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
     actor = policy_from_checkpoint(path, env)
     search = policy_from_checkpoint(path, env, search={"top_k": top_k, "samples": probes})
     types = item_types_of(env.source)
-    maps, targets, valid, draw = [], [], [], 0
+    copies = {}  # rollout envs by number of slots
+    maps, values, valid, draw = [], [], [], 0
     td = env.reset()
     while sum(len(m) for m in maps) < states:
         with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
@@ -86,16 +130,23 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
         live = ~td["done"].view(-1)
         chosen, feasible, _, after = search.top_afterstates(td[live], acted["logits"][live])
         n, k = chosen.shape
-        draw += 1
-        search.probes = probe_items(types, probes, seed * 1000 + draw)
-        value = search.next_state_values(after).mean(1).view(n, k)
+        if targets == "rollout":
+            if n * k not in copies:
+                copies[n * k] = agent_env(path, n * k, seed)
+            state = env.get_state()[live.nonzero().squeeze(1).repeat_interleave(k)]
+            value = rollout_values(copies[n * k], actor, state, chosen.reshape(-1), search.gamma, search.critic,
+                                   horizon).view(n, k)
+        else:
+            draw += 1
+            search.probes = probe_items(types, probes, seed * 1000 + draw)
+            value = search.next_state_values(after).mean(1).view(n, k)
         maps.append(after.view(n, k, *after.shape[1:]).to(torch.int16))
-        targets.append(torch.where(feasible, value, 0.0))
+        values.append(torch.where(feasible, value, 0.0))
         valid.append(feasible)
         td = env.step(acted)["next"]
         if td["done"].all():
             td = env.reset()
-    return torch.cat(maps)[:states], torch.cat(targets)[:states], torch.cat(valid)[:states]
+    return torch.cat(maps)[:states], torch.cat(values)[:states], torch.cat(valid)[:states]
 
 
 def centred(values, valid):
@@ -168,7 +219,11 @@ def main() -> None:
     parser.add_argument("--out", type=Path)
     parser.add_argument("--states", type=int, default=12000)
     parser.add_argument("--top-k", type=int, default=5)
-    parser.add_argument("--probes", type=int, default=8)
+    parser.add_argument("--targets", choices=["critic", "rollout"], default="critic",
+                        help="the afterstates' values: the critic's probe mean, or the actor's return from them")
+    parser.add_argument("--horizon", type=int, help="items the rollout targets play before the critic's value "
+                        "stands for the rest (default: to the episode's end)")
+    parser.add_argument("--probes", type=int, default=8, help="probe items of the critic targets")
     parser.add_argument("--batch", type=int, default=200, help="envs played at once")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--channels", type=int, nargs="+", default=[16, 32], help="the CNN's widths")
@@ -182,14 +237,17 @@ def main() -> None:
     out = args.out or afterstate_path(path)
     started = time.perf_counter()
     # "sampling_seeded": targets cached before the actor's sampling was seeded are collected again
-    collection = {"states": args.states, "top_k": args.top_k, "probes": args.probes, "batch": args.batch,
+    collection = {"states": args.states, "top_k": args.top_k, "targets": args.targets, "horizon": args.horizon,
+                  "probes": args.probes,
+                  "batch": args.batch,
                   "seed": args.seed, "sampling_seeded": True, "source_sha256": file_sha256(path)}
     cache = targets_path(out)
     cached = torch.load(cache, weights_only=True) if cache.exists() else {}
     if cached.get("collection") == collection:
         maps, targets, valid = cached["maps"], cached["targets"], cached["valid"]
     else:
-        maps, targets, valid = afterstate_targets(path, args.states, args.top_k, args.probes, args.batch, args.seed)
+        maps, targets, valid = afterstate_targets(path, args.states, args.top_k, args.probes, args.batch, args.seed,
+                                                  args.targets, args.horizon)
         save_torch(cache, {"collection": collection, "maps": maps, "targets": targets, "valid": valid})
     collected = time.perf_counter() - started
     network = {"channels": args.channels, "embedding": args.embedding, "hidden": args.hidden}
@@ -197,7 +255,8 @@ def main() -> None:
     value, metrics = fit(maps, targets, valid, container, args.epochs, args.seed, **network)
     record = {"source": str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path),
               "source_sha256": collection["source_sha256"],
-              "states": args.states, "afterstates": int(valid.sum()), "top_k": args.top_k, "probes": args.probes,
+              "states": args.states, "afterstates": int(valid.sum()), "top_k": args.top_k, "targets": args.targets,
+              "horizon": args.horizon, "probes": args.probes,
               "seed": args.seed, "epochs": args.epochs, "network": network, **metrics, "collect_s": collected,
               "fit_s": time.perf_counter() - started - collected}
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -101,6 +101,41 @@ def test_partial_reset_only_touches_the_flagged_envs():
     assert td["sequence_index"].tolist() == [0, 3, 2]
 
 
+def test_copied_states_play_on_exactly_as_their_source():
+    def env_of(n):
+        return PackingEnv(batch_size=n, items="cut2", orientations=2, support="zhao", action_mode="candidates",
+                          num_candidates=8, seed=3)
+
+    source, copies = env_of(3), env_of(6)
+    td = step_mdp(source.step(source.rand_action(source.reset())))
+    rows = torch.tensor([0, 0, 1, 1, 2, 2])
+    copied = copies.set_state(source.get_state()[rows])
+    for key in ("height_map", "candidates", "action_mask", "utilization", "done"):
+        assert torch.equal(copied[key], td[key][rows])
+    torch.manual_seed(0)
+    for _ in range(12):
+        td = source.rand_action(td)
+        copied["action"] = td["action"][rows]
+        td, copied = source.step(td), copies.step(copied)
+        for key in ("reward", "height_map", "action_mask", "done", "placement"):
+            assert torch.equal(copied["next", key], td["next", key][rows])
+        td, copied = step_mdp(td), step_mdp(copied)
+    assert copies.placed_boxes(4) == source.placed_boxes(2)
+
+
+def test_set_state_rejects_a_state_of_another_batch_or_env():
+    env = PackingEnv(batch_size=2, items="rs", action_mode="candidates", num_candidates=8)
+    env.reset()
+    with pytest.raises(ValueError, match="batch size"):
+        env.set_state(env.get_state()[:1])
+    other = PackingEnv(batch_size=2, items="rs", action_mode="candidates", num_candidates=16)
+    other.reset()
+    with pytest.raises(ValueError, match="other settings"):
+        env.set_state(other.get_state())
+    with pytest.raises(ValueError, match="keys"):
+        env.set_state(PackingEnv(batch_size=2, items="rs").get_state())
+
+
 def test_rand_action_never_picks_a_masked_action():
     env = PackingEnv(batch_size=64, items="rs", orientations=6, support="zhao", seed=0)
     td = env.reset()

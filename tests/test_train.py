@@ -678,7 +678,8 @@ def test_a_fixed_teacher_labels_with_its_checkpoints_search_whatever_the_runs_ne
         SearchTeacher(cfg, actor, critic, probe)
 
 
-def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_targets(tmp_path):
+@pytest.mark.parametrize("targets", ["critic", "rollout"])
+def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_targets(tmp_path, targets):
     """experiments/afterstate_fit.py on a tiny PPO agent: the written copy carries the fitted
     network and its metrics, acts with search option afterstate, and a refit reads the kept targets."""
     from omegaconf import OmegaConf
@@ -696,11 +697,12 @@ def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_
                     config=OmegaConf.to_container(cfg, resolve=True), actor=actor, critic=critic)
     out = tmp_path / "fitted.pt"
     command = [sys.executable, "experiments/afterstate_fit.py", "--checkpoint", str(source), "--out", str(out),
-               "--states", "60", "--batch", "20", "--top-k", "3", "--probes", "2", "--epochs", "1"]
+               "--states", "60", "--batch", "20", "--top-k", "3", "--probes", "2", "--epochs", "1", "--targets", targets]
     first = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert first.returncode == 0, first.stderr[-3000:]
     fit = load_checkpoint(out)["afterstate"]["fit"]
     assert fit["states"] == 60 and 0 < fit["afterstates"] <= 180 and "held_out_within_state_r2" in fit
+    assert fit["targets"] == targets
     env = make_env(cfg, batch_size=8, seed=5)
     search = policy_from_checkpoint(out, env, search={"top_k": 3, "afterstate": True, "actor_weight": 0.1})
     td = env.reset()
@@ -722,6 +724,50 @@ def test_a_shipped_checkpoints_fitted_copy_ships_beside_it_and_its_targets_stay_
     assert run == ROOT / "outputs" / "afterstate" / "zhao2-cut1-ppo-diffusion-transfer-epochs8.pt"
     assert fit.targets_path(run) == run.with_suffix(".targets.pt")
     assert fit.targets_path(Path("/tmp/x/fitted.pt")) == Path("/tmp/x/fitted.targets.pt")
+
+
+def test_rollout_values_are_the_actors_return_after_each_action():
+    """afterstate_fit's rollout targets: undiscounted, the volume the actor places after the
+    action (from the env's own counts); discounted, to the end or over a horizon and the critic's
+    value, the sum an env of one slot collects playing each row alone."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from binpack.factory import make_agent, make_env
+
+    fit = experiment_script("afterstate_fit")
+    cfg = tiny_config(*ZHAO, *CANDIDATES, "agent=categorical", "loss=ppo")
+    env = make_env(cfg, batch_size=3, seed=2)
+    torch.manual_seed(0)
+    actor, critic = make_agent(cfg, env)
+    td = env.reset()
+    for _ in range(11):  # far enough in that some candidates are infeasible
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = env.step(actor(td))["next"]
+    rows, actions = torch.arange(3).repeat_interleave(4), torch.tensor([0, 1, 5, 15] * 3)
+    state = env.get_state()[rows]
+    copies = make_env(cfg, batch_size=12, seed=9)
+    undiscounted = fit.rollout_values(copies, actor, state, actions, 1.0)
+    box = td["candidates"][rows, actions]
+    feasible = td["action_mask"][rows, actions] & ~td["done"][rows].view(-1)
+    placed = copies.get_state()["placed_volume"] - state["placed_volume"] - feasible * box[:, 3:].prod(-1)
+    assert feasible.any() and not feasible.all()
+    assert torch.allclose(undiscounted, env.reward_scale * placed.float() / 1000.0, atol=1e-5)
+    assert (undiscounted[~feasible] == 0).all() and (undiscounted[feasible] > 0).any()
+    alone = make_env(cfg, batch_size=1, seed=9)
+    for horizon in (None, 0, 2):
+        values = fit.rollout_values(copies, actor, state, actions, 0.9, critic, horizon)
+        for row in range(12):
+            one = alone.set_state(state[row:row + 1])
+            one["action"] = actions[row:row + 1]
+            one, expected, discount, played = alone.step(one)["next"], 0.0, 1.0, 0
+            with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+                while not one["done"].all() and played != horizon:
+                    one = alone.step(actor(one))["next"]
+                    expected += discount * float(one["reward"])
+                    discount, played = discount * 0.9, played + 1
+                if horizon is not None and not one["done"].all():
+                    expected += discount * float(critic.compute(one)["state_value"])
+            assert values[row].item() == pytest.approx(expected, abs=1e-5), (horizon, row)
 
 
 def test_centred_values_subtract_each_states_mean_over_its_valid_afterstates():

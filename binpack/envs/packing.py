@@ -269,6 +269,38 @@ class PackingEnv(EnvBase):
         length = int(self._state["length"][index])
         return self._state["items"][index, :length].tolist()
 
+    def get_state(self) -> TensorDict:
+        """A copy of every slot's full state, the hidden item sequences included: what
+        :meth:`set_state` takes (e.g. rows of it repeated, to play several actions on from one state)."""
+        return self._state.clone()
+
+    def set_state(self, state: TensorDictBase) -> TensorDictBase:
+        """Continue every slot from ``state`` (rows of :meth:`get_state` of an env of the same
+        settings, one per slot of this env); returns the observation, as ``reset`` does.
+
+        Example:
+            >>> env = PackingEnv(batch_size=2, items="rs", action_mode="candidates", num_candidates=8)
+            >>> td = env.reset()
+            >>> copies = PackingEnv(batch_size=4, items="rs", action_mode="candidates", num_candidates=8)
+            >>> obs = copies.set_state(env.get_state()[torch.tensor([0, 0, 1, 1])])
+            >>> bool((obs["height_map"][2] == td["height_map"][1]).all())
+            True
+        """
+        expected = self._state
+        if state.batch_size != expected.batch_size:
+            raise ValueError(f"state has batch size {tuple(state.batch_size)}, this env {tuple(expected.batch_size)}")
+        if set(state.keys()) != set(expected.keys()):
+            raise ValueError(f"state keys {sorted(state.keys())} differ from this env's {sorted(expected.keys())}")
+        for key, value in expected.items():
+            if state[key].shape != value.shape or state[key].dtype != value.dtype:
+                raise ValueError(f"state[{key!r}] is {state[key].dtype} {tuple(state[key].shape)}, "
+                                 f"this env's {value.dtype} {tuple(value.shape)} (an env of other settings?)")
+        self._state = state.to(self.device).clone()
+        out = self._observation()
+        done = self._state["done"].view(-1, 1).clone()
+        out.update({"done": done, "terminated": done.clone(), "truncated": torch.zeros_like(done)})
+        return out
+
     # ------------------------------------------------------------------ core
     def _set_seed(self, seed: int | None) -> None:
         self._seed = 0 if seed is None else int(seed)
