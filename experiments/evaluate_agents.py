@@ -25,11 +25,11 @@ ROOT = Path(__file__).resolve().parents[1]
 # run -> the shipped checkpoint it is exported to (checkpoints/<name>.pt): per env config the run
 # with the best validation (in Zhao's CUT sets, PPO with the same diffusion actor; CUT-2 its
 # continuation with annealed learning rates); with 2 orientations (zhao2-*) the exact-ratio
-# fine-tunings of RS and CUT-2, the agents of the afterstate search (no zhao2-cut1: none of its
-# runs reached Zhao et al.'s number, with any search)
+# fine-tunings of RS and CUT-2 and CUT-1's with 8 PPO epochs, the agents of the afterstate search
 SHIPPED = {"paper-rs": "paper-rs", "paper-cut1": "paper-cut1", "paper-cut2": "paper-cut2", "zhao-rs": "zhao-rs",
            "zhao-cut1-ppo-diffusion": "zhao-cut1", "zhao-cut2-ppo-diffusion-anneal": "zhao-cut2",
-           "zhao2-rs-ppo-diffusion-transfer-exact": "zhao2-rs", "zhao2-cut2-ppo-diffusion-transfer-exact": "zhao2-cut2"}
+           "zhao2-rs-ppo-diffusion-transfer-exact": "zhao2-rs", "zhao2-cut2-ppo-diffusion-transfer-exact": "zhao2-cut2",
+           "zhao2-cut1-ppo-diffusion-transfer-epochs8": "zhao2-cut1"}
 VARIANTS = {
     "trained chain": {},
     "DDPM T=100": {"sampler": "ddpm"},

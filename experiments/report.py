@@ -107,7 +107,7 @@ SEARCH_WEIGHTS = {"zhao": {"cut1": 0.3, "cut2": 0.1}, "zhao2": {"rs": 0.03, "cut
 # the same search with a fitted afterstate value network in place of the probes
 # (experiments/afterstate_fit.py), on the agents it was fitted for; top 5, each agent's actor weight
 # chosen on validation the same way
-AFTERSTATE_WEIGHTS = {"zhao": {"cut2": 0.1}, "zhao2": {"rs": 0.03, "cut2": 0.03}}
+AFTERSTATE_WEIGHTS = {"zhao": {"cut2": 0.03}, "zhao2": {"rs": 0.03, "cut1": 0.03, "cut2": 0.03}}
 
 
 def search_variant(top_k: int, samples: int, actor_weight: float) -> str:
@@ -121,7 +121,10 @@ def weights_label(weights: dict) -> str:
     datasets = {}
     for dataset, weight in weights.items():
         datasets.setdefault(weight, []).append(dataset.upper().replace("CUT", "CUT-"))
-    return ", ".join(f"{weight:g} on {' and '.join(names)}" for weight, names in datasets.items())
+    def listed(names: list[str]) -> str:
+        return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+    return ", ".join(f"{weight:g} on {listed(names)}" for weight, names in datasets.items())
 
 
 def zhao_table() -> str:

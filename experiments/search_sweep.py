@@ -10,7 +10,7 @@ setting of ``SETTINGS``. Results go to ``results/search_sweep.json``; a setting 
 the test files (``experiments/evaluate_agents.py``) from these numbers alone.
 
     python experiments/search_sweep.py [--only checkpoints/zhao2-rs.pt ...] [--rerun] [--afterstate-only]
-        [--settings plain "top 5, 4 probes, actor weight 0.1" ...]
+        [--settings plain "top 5, 4 probes, actor weight 0.1" ...] [--copy outputs/afterstate/tried.pt]
 
 An agent's settings already in the results file (validated on as many sequences) are kept, not
 run again (a sweep stopped midway resumes), unless ``--rerun``. The settings whose ``samples`` is
@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusion-transfer-exact": ("cut2", 2),
           "zhao2-cut1-ppo-diffusion-transfer-epochs8": ("cut1", 2), "checkpoints/zhao-cut2.pt": ("cut2", 1),
           "checkpoints/zhao-cut1.pt": ("cut1", 1), "checkpoints/zhao2-rs.pt": ("rs", 2),
-          "checkpoints/zhao2-cut2.pt": ("cut2", 2)}
+          "checkpoints/zhao2-cut2.pt": ("cut2", 2), "checkpoints/zhao2-cut1.pt": ("cut1", 2)}
 # (top_k, samples, actor_weight); None: the plain policy
 # (top 3, 2 or 4 probes: the smaller searches, for the 10 ms decision budget on slower CPUs)
 SETTINGS = [None, (3, 4, 0.0), (5, 4, 0.0), (8, 4, 0.0), (5, 4, 0.03), (5, 4, 0.1), (5, 4, 0.3),
@@ -79,7 +79,9 @@ def search_options(setting) -> dict | None:
     return {"top_k": top_k, "samples": samples, "actor_weight": actor_weight}
 
 
-def validation(agent: str, setting) -> float:
+def validation(agent: str, setting, copy: Path | None = None) -> float:
+    """The agent's validation with ``setting`` (an afterstate setting on ``copy``, a fitted copy
+    of its checkpoint, when given; else on its own)."""
     from common import validation_env
 
     from binpack.checkpoint import policy_from_checkpoint
@@ -87,7 +89,8 @@ def validation(agent: str, setting) -> float:
 
     dataset, orientations = AGENTS[agent]
     env = validation_env(dataset, orientations, "zhao", batch_size=250)
-    policy = policy_from_checkpoint(checkpoint_of(agent, uses_afterstate(setting)), env, search=search_options(setting))
+    path = copy if copy is not None and uses_afterstate(setting) else checkpoint_of(agent, uses_afterstate(setting))
+    policy = policy_from_checkpoint(path, env, search=search_options(setting))
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)
     return sum(r.utilization for r in records) / len(records)
 
@@ -99,9 +102,19 @@ def main() -> None:
     parser.add_argument("--afterstate-only", action="store_true", help="only the afterstate-value settings")
     parser.add_argument("--settings", nargs="*", choices=["plain", *(label_of(s) for s in SETTINGS if s)],
                         help="only these settings (default: all)")
+    parser.add_argument("--copy", type=Path, help="validate the afterstate settings of the one --only agent on this "
+                        "fitted copy (a network tried, not shipped); printed, not recorded")
     args = parser.parse_args()
     torch.set_num_threads(1)
     out = ROOT / "experiments" / "results" / "search_sweep.json"
+    if args.copy is not None:
+        if not args.only or len(args.only) != 1:
+            raise SystemExit("--copy needs exactly one --only agent")
+        for setting in SETTINGS:
+            if uses_afterstate(setting) and (args.settings is None or label_of(setting) in args.settings):
+                print(f"{args.copy} {label_of(setting)}: {100 * validation(args.only[0], setting, args.copy):.2f}%",
+                      flush=True)
+        return
     for agent in args.only or AGENTS:
         if not checkpoint_of(agent).exists():
             message = f"{checkpoint_of(agent)} is missing: train the run first (experiments/train_all.py)"

@@ -43,9 +43,10 @@ def test_a_plain_pickle_that_is_not_a_zip_checkpoint_is_refused(tmp_path):
     assert not marker.exists()
 
 
-SHIPPED = ["paper-rs", "paper-cut1", "paper-cut2", "zhao-rs", "zhao-cut1", "zhao-cut2", "zhao2-rs", "zhao2-cut2"]
+SHIPPED = ["paper-rs", "paper-cut1", "paper-cut2", "zhao-rs", "zhao-cut1", "zhao-cut2", "zhao2-rs", "zhao2-cut1",
+           "zhao2-cut2"]
 # the shipped agents' copies with a fitted afterstate value network (experiments/afterstate_fit.py)
-SHIPPED_AFTERSTATE = ["zhao-cut2", "zhao2-rs", "zhao2-cut2"]
+SHIPPED_AFTERSTATE = ["zhao-cut2", "zhao2-rs", "zhao2-cut1", "zhao2-cut2"]
 
 
 @pytest.mark.parametrize("name", SHIPPED)

@@ -322,7 +322,7 @@ def test_every_run_of_the_experiments_report_composes_and_each_shipped_checkpoin
         assert configs[name].env == configs[parent].env, name
         assert configs[name].collector.total_frames > configs[parent].collector.total_frames, name
     assert sorted(evaluate_agents.SHIPPED.values()) == sorted(
-        [f"{s}-{d}" for s in ("paper", "zhao") for d in ("rs", "cut1", "cut2")] + ["zhao2-rs", "zhao2-cut2"])
+        [f"{s}-{d}" for s in ("paper", "zhao", "zhao2") for d in ("rs", "cut1", "cut2")])
     for run, checkpoint in evaluate_agents.SHIPPED.items():
         setting, dataset = checkpoint.split("-")
         env = configs[run].env
