@@ -10,7 +10,9 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
 2. at each state, build the afterstates of the actor's top ``--top-k`` candidates (the ones the
    search will value) and, as the target, the critic's mean value over ``--probes`` item types
    drawn afresh for every batch of states (so W learns the mean over the item distribution, not
-   over one fixed draw);
+   over one fixed draw); or, with ``--targets rollout``, the actor's own return from each afterstate
+   on the episode's real next items (to its end, or over ``--horizon`` items and the critic's value:
+   tried, noisier, not better);
 3. fit W (Adam, ``--epochs`` passes) to the differences between the targets of one state's
    afterstates, which are all the search compares (a plain regression fitted the values across
    states, R^2 0.98, but not their order within a state: its search gained a third of the probe
@@ -238,9 +240,7 @@ def main() -> None:
     started = time.perf_counter()
     # "sampling_seeded": targets cached before the actor's sampling was seeded are collected again
     collection = {"states": args.states, "top_k": args.top_k, "targets": args.targets, "horizon": args.horizon,
-                  "probes": args.probes,
-                  "batch": args.batch,
-                  "seed": args.seed, "sampling_seeded": True, "source_sha256": file_sha256(path)}
+                  "probes": args.probes, "batch": args.batch, "seed": args.seed, "sampling_seeded": True, "source_sha256": file_sha256(path)}
     cache = targets_path(out)
     cached = torch.load(cache, weights_only=True) if cache.exists() else {}
     if cached.get("collection") == collection:
