@@ -68,28 +68,18 @@ def agent_env(path: Path, batch_size: int, seed: int):
                       **{**settings, "reward_scale": payload["env"].get("reward_scale", 1.0)})
 
 
-def state_values(critic, td):
-    """(n,) the critic's value of the states ``td``: V for a state-value critic, the max over the
-    feasible candidates of the twin-min Q for a twin Q critic; 0 where the episode has ended."""
-    import torch
-
-    if hasattr(critic, "q_values"):
-        value = critic.q_values(td).min(1).values.masked_fill(~td["action_mask"], -torch.inf).amax(1)
-    else:
-        value = critic.compute(td)["state_value"].view(-1)
-    return torch.where(td["done"].view(-1), 0.0, value)
-
-
 def rollout_values(env, actor, state, actions, gamma: float, critic=None, horizon: int | None = None):
     """(n,) the return after each of ``actions`` (n,) from the rows of ``state`` (``env.get_state()``
     rows; ``env`` has n slots): the discounted sum of the rewards the actor, acting
     deterministically, collects from the next item on (the action's own reward, which the search
     adds itself, excluded; 0 where the action is infeasible or the episode ends with it). With a
     ``horizon``, the actor plays that many items and the ``critic``'s value of the state it reaches
-    (:func:`state_values`) stands for the rest (horizon 0: the critic's value of the state with the
-    real next item)."""
+    (:func:`~binpack.modules.search.critic_state_values`) stands for the rest (horizon 0: the
+    critic's value of the state with the real next item)."""
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from binpack.modules.search import critic_state_values
 
     td = env.set_state(state)
     td["action"] = actions
@@ -101,7 +91,7 @@ def rollout_values(env, actor, state, actions, gamma: float, critic=None, horizo
             value += discount * td["reward"].view(-1)
             discount, played = discount * gamma, played + 1
         if horizon is not None:
-            value += discount * state_values(critic, td)
+            value += discount * critic_state_values(critic, td, td["action_mask"] & ~td["done"].view(-1, 1))
     return value
 
 

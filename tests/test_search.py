@@ -6,7 +6,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from binpack.envs import PackingEnv
 from binpack.modules import CategoricalLogits, TwinQCritic, ValueNetwork, make_actor
-from binpack.modules.search import CriticLookahead
+from binpack.modules.search import CriticLookahead, critic_state_values
 
 SHAPE = dict(container=(10, 10, 10), orientations=6, action_mode="candidates", num_candidates=16,
              channels=(8,), embedding=16, side_range=(2, 5))
@@ -22,6 +22,25 @@ def setup(batch=24, critic_class=TwinQCritic):
     for _ in range(4):
         td = env.step(env.rand_action(td))["next"]
     return env, actor, critic, td
+
+
+def test_critic_state_values_are_v_or_the_best_valid_twin_minimum():
+    env, _, critic, td = setup(batch=4)
+    valid = td["action_mask"].clone()
+    valid[0, 1:] = False  # one valid candidate: its own twin minimum
+    valid[3] = False  # none: the episode ends there
+    with torch.no_grad():
+        values = critic_state_values(critic, td, valid)
+        q = critic(td.clone())["action_value"]  # (n, 2, K)
+    assert values[0] == q[0, :, 0].min()
+    for row in (1, 2):
+        assert values[row] == max(min(q[row, 0, a], q[row, 1, a]) for a in range(q.shape[-1]) if valid[row, a])
+    assert values[3] == 0
+    value_network = ValueNetwork(**SHAPE)
+    with torch.no_grad():
+        v = critic_state_values(value_network, td, valid)
+        expected = value_network(td.clone())["state_value"].view(-1)
+    assert torch.equal(v[:3], expected[:3]) and v[3] == 0
 
 
 def test_search_acts_feasibly_and_top_1_is_the_actor():

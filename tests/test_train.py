@@ -770,26 +770,6 @@ def test_rollout_values_are_the_actors_return_after_each_action():
             assert values[row].item() == pytest.approx(expected, abs=1e-5), (horizon, row)
 
 
-def test_state_values_of_a_twin_q_critic_are_its_best_feasible_twin_minimum():
-    from binpack.factory import make_agent, make_env
-
-    state_values = experiment_script("afterstate_fit").state_values
-    cfg = tiny_config(*ZHAO, *CANDIDATES, "agent=categorical", "loss=sac")
-    env = make_env(cfg, batch_size=4, seed=2)
-    torch.manual_seed(0)
-    _, critic = make_agent(cfg, env)
-    td = env.reset()
-    td["action_mask"][0, 1:] = False  # one feasible candidate: its own twin minimum
-    td["done"][3] = True
-    with torch.no_grad():
-        values = state_values(critic, td)
-        q = critic(td.clone())["action_value"]  # (n, 2, K)
-    assert values[0] == q[0, :, 0].min()
-    for row in (1, 2):
-        assert values[row] == max(min(q[row, 0, a], q[row, 1, a]) for a in range(q.shape[-1]))
-    assert values[3] == 0
-
-
 def test_centred_values_subtract_each_states_mean_over_its_valid_afterstates():
     centred = experiment_script("afterstate_fit").centred
     values = torch.tensor([[1.0, 2.0, 6.0], [4.0, 9.0, 9.0]])

@@ -45,6 +45,18 @@ from binpack.heuristics.base import item_types_of, probe_items
 from binpack.modules.policy import logits_module_of
 
 
+def critic_state_values(critic: nn.Module, td: TensorDictBase, valid: torch.Tensor) -> torch.Tensor:
+    """(n,) a critic's value of the states ``td``: V for a state-value critic
+    (:class:`~binpack.modules.ValueNetwork`), the max over the ``valid`` (n, K) candidates of the
+    twin-min Q for a :class:`~binpack.modules.TwinQCritic`; 0 where no candidate is valid (the
+    episode ends there)."""
+    if hasattr(critic, "q_values"):
+        value = critic.q_values(td).min(1).values.masked_fill(~valid, -torch.inf).amax(1)
+    else:
+        value = critic.compute(td)["state_value"].squeeze(-1)
+    return torch.where(valid.any(1), value, 0.0)
+
+
 class CriticLookahead(PackingModule):
     """See the module docstring. ``actor``: a binpack actor (or its logits module);
     ``critic``: its :class:`~binpack.modules.TwinQCritic` or
@@ -121,12 +133,7 @@ class CriticLookahead(PackingModule):
                                              self.next_candidates if q_critic else self.num_candidates)
         states = TensorDict({"height_map": maps, "items": self.probes.repeat(n, 1).unsqueeze(1), "candidates": features,
                              "action_mask": valid | ~valid.any(1, keepdim=True)}, batch_size=[n * m])
-        if q_critic:
-            q = self.critic.q_values(states).min(1).values
-            value = q.masked_fill(~valid, -torch.inf).amax(1)
-        else:
-            value = self.critic.compute(states)["state_value"].squeeze(-1)
-        return torch.where(valid.any(1), value, 0.0).view(n, m)
+        return critic_state_values(self.critic, states, valid).view(n, m)
 
     def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:
         # the search acts, it is never differentiated: inference mode skips autograd's
