@@ -49,7 +49,23 @@ def critic_state_values(critic: nn.Module, td: TensorDictBase, valid: torch.Tens
     """(n,) a critic's value of the states ``td``: V for a state-value critic
     (:class:`~binpack.modules.ValueNetwork`), the max over the ``valid`` (n, K) candidates of the
     twin-min Q for a :class:`~binpack.modules.TwinQCritic`; 0 where no candidate is valid (the
-    episode ends there)."""
+    episode ends there).
+
+    Example:
+        >>> import torch
+        >>> from binpack.envs import PackingEnv
+        >>> from binpack.modules import ValueNetwork
+        >>> env = PackingEnv(batch_size=2, items="rs", action_mode="candidates", num_candidates=16)
+        >>> critic = ValueNetwork(container=(10, 10, 10), orientations=6, action_mode="candidates",
+        ...                       num_candidates=16, channels=(8,), embedding=16, side_range=(2, 5))
+        >>> td = env.reset()
+        >>> valid = td["action_mask"].clone()
+        >>> valid[1] = False
+        >>> with torch.no_grad():
+        ...     values = critic_state_values(critic, td, valid)
+        >>> values.shape, float(values[1])
+        (torch.Size([2]), 0.0)
+    """
     if hasattr(critic, "q_values"):
         value = critic.q_values(td).min(1).values.masked_fill(~valid, -torch.inf).amax(1)
     else:
