@@ -230,7 +230,8 @@ def main() -> None:
     started = time.perf_counter()
     # "sampling_seeded": targets cached before the actor's sampling was seeded are collected again
     collection = {"states": args.states, "top_k": args.top_k, "targets": args.targets, "horizon": args.horizon,
-                  "probes": args.probes, "batch": args.batch, "seed": args.seed, "sampling_seeded": True, "source_sha256": file_sha256(path)}
+                  "probes": args.probes, "batch": args.batch, "seed": args.seed, "sampling_seeded": True,
+                  "source_sha256": file_sha256(path)}
     cache = targets_path(out)
     cached = torch.load(cache, weights_only=True) if cache.exists() else {}
     if cached.get("collection") == collection:
@@ -249,7 +250,6 @@ def main() -> None:
               "horizon": args.horizon, "probes": args.probes,
               "seed": args.seed, "epochs": args.epochs, "network": network, **metrics, "collect_s": collected,
               "fit_s": time.perf_counter() - started - collected}
-    out.parent.mkdir(parents=True, exist_ok=True)
     with_afterstate(path, out, value, record)
     print(json.dumps({"out": str(out), **record}, indent=2))
 

@@ -3,8 +3,8 @@
 For every finished run of ``experiments/train_all.py`` (``outputs/runs/<name>/best.pt``, and the
 shipped agents' committed exports where their run folders are not here):
 export the checkpoint (weights in float16, no optimiser state) to ``checkpoints/<name>.pt``
-for the shipped ones (``paper-*``, ``zhao-*``, and ``zhao2-rs`` / ``zhao2-cut2``, Zhao's setting with 2
-orientations; ``SHIPPED`` names the run of each), then
+for the shipped ones (``paper-*``, ``zhao-*``, and ``zhao2-*``, Zhao's setting with 2 orientations;
+``SHIPPED`` names the run of each), then
 evaluate it through the harness with the chain it was trained with, with decision-time critic search
 (:class:`binpack.modules.search.CriticLookahead`; "weighted critic search": the actor's top 5 and its
 log-probability in the score, the PPO agents' setting, run by default on PPO agents only) and,

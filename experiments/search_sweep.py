@@ -32,8 +32,9 @@ import torch
 ROOT = Path(__file__).resolve().parents[1]
 # run (outputs/runs/<run>/best.pt) or shipped checkpoint -> (dataset, orientations)
 # (the first two runs' best.pt are gone with an earlier session's outputs/: their rows stay in the
-# results file; the shipped zhao2-* agents are the exact-ratio fine-tunings of RS and CUT-2, trained
-# again: the CUT-2 one is the second run here, the RS one not the first, from before the noise fix)
+# results file; the shipped zhao2-* agents are the exact-ratio fine-tunings of RS and CUT-2 and the
+# 8-epoch CUT-1 one, trained again: the CUT-2 and CUT-1 ones are the second and third runs here, the
+# RS one not the first, from before the noise fix)
 AGENTS = {"zhao2-rs-ppo-diffusion-transfer": ("rs", 2), "zhao2-cut2-ppo-diffusion-transfer-exact": ("cut2", 2),
           "zhao2-cut1-ppo-diffusion-transfer-epochs8": ("cut1", 2), "checkpoints/zhao-cut2.pt": ("cut2", 1),
           "checkpoints/zhao-cut1.pt": ("cut1", 1), "checkpoints/zhao2-rs.pt": ("rs", 2),

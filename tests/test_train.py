@@ -697,7 +697,8 @@ def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_
                     config=OmegaConf.to_container(cfg, resolve=True), actor=actor, critic=critic)
     out = tmp_path / "fitted.pt"
     command = [sys.executable, "experiments/afterstate_fit.py", "--checkpoint", str(source), "--out", str(out),
-               "--states", "60", "--batch", "20", "--top-k", "3", "--probes", "2", "--epochs", "1", "--targets", targets]
+               "--states", "60", "--batch", "20", "--top-k", "3", "--probes", "2", "--epochs", "1",
+               "--targets", targets]
     first = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
     assert first.returncode == 0, first.stderr[-3000:]
     fit = load_checkpoint(out)["afterstate"]["fit"]

@@ -296,10 +296,7 @@ class PackingEnv(EnvBase):
                 raise ValueError(f"state[{key!r}] is {state[key].dtype} {tuple(state[key].shape)}, "
                                  f"this env's {value.dtype} {tuple(value.shape)} (an env of other settings?)")
         self._state = state.to(self.device).clone()
-        out = self._observation()
-        done = self._state["done"].view(-1, 1).clone()
-        out.update({"done": done, "terminated": done.clone(), "truncated": torch.zeros_like(done)})
-        return out
+        return self._with_done(self._observation())
 
     # ------------------------------------------------------------------ core
     def _set_seed(self, seed: int | None) -> None:
@@ -313,12 +310,7 @@ class PackingEnv(EnvBase):
         rows = torch.arange(n, device=self.device) if reset is None else reset.view(n).nonzero().squeeze(1)
         if len(rows):
             self._start_sequences(rows)
-        out = self._observation()
-        done = self._state["done"].view(n, 1).clone()
-        out.set("done", done)
-        out.set("terminated", done.clone())
-        out.set("truncated", torch.zeros_like(done))
-        return out
+        return self._with_done(self._observation())
 
     def _reset_proc_data(self, tensordict, tensordict_reset):
         # ``_reset`` returns the complete, current observation of every env, reset or not, so
@@ -427,12 +419,14 @@ class PackingEnv(EnvBase):
         state["done"] |= active & ~legal
         state["mask"] |= state["done"].unsqueeze(1)
         state["last_placement"] = placement
-        out = self._observation()
-        done = state["done"].view(n, 1).clone()
+        out = self._with_done(self._observation())
         out.set("reward", (reward * self.reward_scale).view(n, 1))
-        out.set("done", done)
-        out.set("terminated", done.clone())
-        out.set("truncated", torch.zeros_like(done))
+        return out
+
+    def _with_done(self, out: TensorDict) -> TensorDict:
+        """``out`` with the episodes' ``done`` and ``terminated`` flags (and ``truncated``: never)."""
+        done = self._state["done"].view(-1, 1).clone()
+        out.update({"done": done, "terminated": done.clone(), "truncated": torch.zeros_like(done)})
         return out
 
     def _place(self, rows: torch.Tensor | None, grid_action: torch.Tensor):
