@@ -1,4 +1,4 @@
-"""Fit an afterstate value network to a trained agent's critic, for a search without probe items.
+r"""Fit an afterstate value network to a trained agent's critic, for a search without probe items.
 
 The search (``CriticLookahead``) values each of the actor's top-k afterstates by the mean over a
 few probe items of the critic's value of the state the item would make: most of its cost. This
@@ -11,8 +11,10 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
    search will value) and, as the target, the critic's mean value over ``--probes`` item types
    drawn afresh for every batch of states (so W learns the mean over the item distribution, not
    over one fixed draw); or, with ``--targets rollout``, the actor's own return from each afterstate
-   on the episode's real next items (to its end, or over ``--horizon`` items and the critic's value:
-   tried, noisier, not better);
+   on the episode's real next items (to its end, or over ``--horizon`` items and the critic's value;
+   ``--horizon 0``: the critic's value with the real next item, which follows the generator's order
+   where the probe mean assumes any item may come next: shipped for 2-orientation CUT-1, from
+   216,000 states, as its collection is 8 times cheaper than the probe mean's);
 3. fit W (Adam, ``--epochs`` passes) to the differences between the targets of one state's
    afterstates, which are all the search compares (a plain regression fitted the values across
    states, R^2 0.98, but not their order within a state: its search gained a third of the probe
@@ -23,6 +25,8 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
    with the same collection arguments.
 
     python experiments/afterstate_fit.py --checkpoint checkpoints/zhao-cut2.pt [--states 12000]
+    python experiments/afterstate_fit.py --checkpoint checkpoints/zhao2-cut1.pt --states 216000 --epochs 10 \
+        --targets rollout --horizon 0
 """
 
 from __future__ import annotations
