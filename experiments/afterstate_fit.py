@@ -13,8 +13,8 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
    over one fixed draw); or, with ``--targets rollout``, the actor's own return from each afterstate
    on the episode's real next items (to its end, or over ``--horizon`` items and the critic's value;
    ``--horizon 0``: the critic's value with the real next item, which follows the generator's order
-   where the probe mean assumes any item may come next: shipped for 2-orientation CUT-1, from
-   216,000 states, as its collection is 8 times cheaper than the probe mean's);
+   where the probe mean assumes any item may come next; noisier, but 8 times cheaper to collect, it
+   validated best on 2-orientation CUT-1 from 216,000 states and is shipped there);
 3. fit W (Adam, ``--epochs`` passes) to the differences between the targets of one state's
    afterstates, which are all the search compares (a plain regression fitted the values across
    states, R^2 0.98, but not their order within a state: its search gained a third of the probe

@@ -1,14 +1,16 @@
 """The value of an afterstate: a height map before the next item is known.
 
 :class:`AfterstateValue` W(h) estimates ``E_item V(h, item)``, the critic's value of the state
-an afterstate ``h`` becomes once the next item arrives, averaged over the item distribution.
+an afterstate ``h`` becomes once the next item arrives, averaged over the next item: over the item
+distribution, or over the generator's own order given ``h`` when fitted to episodes' real next items.
 It stands in for the probe items of :class:`~binpack.modules.search.CriticLookahead`: with
 ``afterstate=W`` the search scores each of the actor's top candidates by
 ``reward + gamma * W(afterstate)`` (plus the actor weight's term) instead of building and
 valuing every probe item's state, one small CNN pass over ``top_k`` maps per decision instead
 of ``top_k * samples`` feasibility kernels, candidate rankings and critic passes.
 ``experiments/afterstate_fit.py`` fits W to a trained agent's critic (the probe mean over fresh
-probe draws, on states the agent visits) and stores it in a copy of the agent's checkpoint.
+probe draws, or the value with the episode's real next item, on states the agent visits) and stores
+it in a copy of the agent's checkpoint.
 
 Example:
     >>> import torch
