@@ -7,7 +7,8 @@ config), ``actor`` (the logits module's) and ``critic`` state dicts, and for res
 (target critics, temperature), ``optimizers``, ``progress`` (frames, updates, best
 validation, wall time) and ``rng`` (torch's RNG state), and optionally ``afterstate`` (a fitted
 :class:`~binpack.modules.afterstate.AfterstateValue` for the search: ``config``, ``weights``,
-``fit``; :func:`with_afterstate`). :func:`export` drops the resume-only parts for shipping.
+``fit``; or an ensemble's ``members``, each ``config`` and ``weights``, and ``fit``;
+:func:`with_afterstate`). :func:`export` drops the resume-only parts for shipping.
 
 Example:
     >>> import tempfile, pathlib
@@ -186,30 +187,45 @@ def _trained_agent(path, env, overrides: dict):
 
 
 def afterstate_from_payload(payload: dict, path="checkpoint"):
-    """The :class:`~binpack.modules.afterstate.AfterstateValue` a checkpoint carries (its
-    ``afterstate`` entry: ``config``, ``weights``, ``fit``), in eval mode."""
-    from binpack.modules.afterstate import AfterstateValue
+    """The afterstate value a checkpoint carries, in eval mode: its ``afterstate`` entry's
+    :class:`~binpack.modules.afterstate.AfterstateValue` (``config``, ``weights``, ``fit``), or the
+    :class:`~binpack.modules.afterstate.AfterstateEnsemble` of its ``members`` (each ``config``
+    and ``weights``; one ``fit``)."""
+    from binpack.modules.afterstate import AfterstateEnsemble, AfterstateValue
 
     entry = payload.get("afterstate")
-    if not isinstance(entry, dict) or not isinstance(entry.get("weights"), dict):
+    members = entry.get("members", [entry]) if isinstance(entry, dict) else None
+    if not members or not all(isinstance(m, dict) and isinstance(m.get("weights"), dict) for m in members):
         raise CheckpointError(f"{path}: the checkpoint has no afterstate value network (search option afterstate); "
                               "fit one with experiments/afterstate_fit.py")
-    try:
-        module = AfterstateValue(**entry["config"])
-        module.load_state_dict(entry["weights"])
-    except (RuntimeError, KeyError, TypeError, ValueError) as error:
-        raise CheckpointError(f"{path}: its afterstate value network does not load ({_one_line(error)})") from None
-    if list(module.container) != list(payload["env"].get("container", [])):
-        raise CheckpointError(f"{path}: its afterstate value network was built for container "
-                              f"{module.container}, the agent for {payload['env'].get('container')}")
-    return module.eval()
+    modules = []
+    for member in members:
+        try:
+            module = AfterstateValue(**member["config"])
+            module.load_state_dict(member["weights"])
+        except (RuntimeError, KeyError, TypeError, ValueError) as error:
+            raise CheckpointError(f"{path}: its afterstate value network does not load ({_one_line(error)})") from None
+        if list(module.container) != list(payload["env"].get("container", [])):
+            raise CheckpointError(f"{path}: its afterstate value network was built for container "
+                                  f"{module.container}, the agent for {payload['env'].get('container')}")
+        modules.append(module)
+    return (modules[0] if "members" not in entry else AfterstateEnsemble(modules)).eval()
 
 
 def with_afterstate(source, target, afterstate, fit: dict) -> None:
     """Write ``target``: checkpoint ``source`` plus the ``afterstate`` entry for ``afterstate``
-    (an :class:`~binpack.modules.afterstate.AfterstateValue`) and ``fit``, what it was fitted on."""
+    (an :class:`~binpack.modules.afterstate.AfterstateValue` or
+    :class:`~binpack.modules.afterstate.AfterstateEnsemble`) and ``fit``, what it was fitted on."""
+    from binpack.modules.afterstate import AfterstateEnsemble
+
+    def network(value):
+        return {"config": value.config(), "weights": value.state_dict()}
+
     payload = load_checkpoint(source)
-    payload["afterstate"] = {"config": afterstate.config(), "weights": afterstate.state_dict(), "fit": dict(fit)}
+    if isinstance(afterstate, AfterstateEnsemble):
+        payload["afterstate"] = {"members": [network(m) for m in afterstate.members], "fit": dict(fit)}
+    else:
+        payload["afterstate"] = {**network(afterstate), "fit": dict(fit)}
     save_torch(target, payload)
 
 

@@ -99,13 +99,34 @@ def rollout_values(env, actor, state, actions, gamma: float, critic=None, horizo
     return value
 
 
+def upcoming_items(state, count: int):
+    """(n, count, 3) the items that follow the current one in each row of ``state``
+    (``env.get_state()`` rows) and (n, count) which of them the sequence holds."""
+    import torch
+
+    position = state["cursor"].view(-1, 1) + 1 + torch.arange(count)
+    exists = position < state["length"].view(-1, 1)
+    position = torch.minimum(position, (state["length"] - 1).clamp(min=0).view(-1, 1))
+    return state["items"].gather(1, position.unsqueeze(-1).expand(-1, -1, 3)), exists
+
+
+def upcoming_values(search, after, items, exists):
+    """(n,) the mean over each afterstate's ``items`` (n, m, 3) that ``exists`` (n, m) of the
+    critic's value of the state that item makes in the afterstate map ``after`` (n, L, W);
+    0 where none exists."""
+    values = search.next_state_values(after, items)
+    return (values * exists).sum(1) / exists.sum(1).clamp(min=1)
+
+
 def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: int, seed: int,
-                       targets: str = "critic", horizon: int | None = None):
+                       targets: str = "critic", horizon: int | None = None, known: dict | None = None):
     """(maps (S, k, L, W) int16, targets (S, k), valid (S, k) bool) for ``states`` decisions:
     the afterstates of the actor's top-k candidates, the value of each (``targets``: ``"critic"``,
     the critic's probe mean; ``"rollout"``, the actor's own return from it on the episode's real
     next items, to the end or over ``horizon`` items and the critic's value, :func:`rollout_values`),
-    and which candidates are feasible (the others are padding)."""
+    and which candidates are feasible (the others are padding). ``known``: the maps, targets and
+    valid of a collection of fewer states with the same other arguments; its states are played
+    again (the sampling is seeded) but not valued, and its targets are kept."""
     import torch
     from torchrl.envs.utils import ExplorationType, set_exploration_type
 
@@ -126,12 +147,19 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
         live = ~td["done"].view(-1)
         chosen, feasible, _, after = search.top_afterstates(td[live], acted["logits"][live])
         n, k = chosen.shape
-        if targets == "rollout":
+        if known is not None and sum(len(m) for m in maps) + n <= len(known["maps"]):
+            draw += 1
+            value = torch.zeros(n, k)
+        elif targets == "rollout":
             if n * k not in copies:
                 copies[n * k] = agent_env(path, n * k, seed)
             state = env.get_state()[live.nonzero().squeeze(1).repeat_interleave(k)]
             value = rollout_values(copies[n * k], actor, state, chosen.reshape(-1), search.gamma, search.critic,
                                    horizon).view(n, k)
+        elif targets == "upcoming":
+            items, exists = upcoming_items(env.get_state()[live], probes)
+            value = upcoming_values(search, after, items.repeat_interleave(k, 0),
+                                    exists.repeat_interleave(k, 0)).view(n, k)
         else:
             draw += 1
             search.probes = probe_items(types, probes, seed * 1000 + draw)
@@ -142,7 +170,13 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
         td = env.step(acted)["next"]
         if td["done"].all():
             td = env.reset()
-    return torch.cat(maps)[:states], torch.cat(values)[:states], torch.cat(valid)[:states]
+    maps, values, valid = torch.cat(maps)[:states], torch.cat(values)[:states], torch.cat(valid)[:states]
+    if known is not None:
+        played = len(known["maps"])
+        if not (torch.equal(maps[:played], known["maps"]) and torch.equal(valid[:played], known["valid"])):
+            raise ValueError("the known collection's states differ from those played again")
+        values[:played] = known["targets"]
+    return maps, values, valid
 
 
 def centred(values, valid):
@@ -215,16 +249,20 @@ def main() -> None:
     parser.add_argument("--out", type=Path)
     parser.add_argument("--states", type=int, default=12000)
     parser.add_argument("--top-k", type=int, default=5)
-    parser.add_argument("--targets", choices=["critic", "rollout"], default="critic",
-                        help="the afterstates' values: the critic's probe mean, or the actor's return from them")
+    parser.add_argument("--targets", choices=["critic", "upcoming", "rollout"], default="critic",
+                        help="the afterstates' values: the critic's mean over probe items or over the episode's "
+                             "next items, or the actor's return from them")
     parser.add_argument("--horizon", type=int, help="items the rollout targets play before the critic's value "
                         "stands for the rest (default: to the episode's end)")
-    parser.add_argument("--probes", type=int, default=8, help="probe items of the critic targets")
+    parser.add_argument("--probes", type=int, default=8, help="items of the critic targets: probe items drawn "
+                        "afresh, or the episode's next ones (upcoming)")
     parser.add_argument("--batch", type=int, default=200, help="envs played at once")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--channels", type=int, nargs="+", default=[16, 32], help="the CNN's widths")
     parser.add_argument("--embedding", type=int, default=128)
     parser.add_argument("--hidden", type=int, default=64)
+    parser.add_argument("--extend", type=Path, help="a kept targets file of fewer states with the same other "
+                        "collection arguments: its states are played again but not valued")
     parser.add_argument("--seed", type=int, default=TRAINING_SEED)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
@@ -241,8 +279,15 @@ def main() -> None:
     if cached.get("collection") == collection:
         maps, targets, valid = cached["maps"], cached["targets"], cached["valid"]
     else:
+        known = None
+        if args.extend:
+            known = torch.load(args.extend, weights_only=True)
+            shorter = known.get("collection", {})
+            if {**shorter, "states": args.states} != collection or shorter["states"] >= args.states:
+                parser.error(f"--extend {args.extend}: not a collection of fewer states with these arguments "
+                             f"({shorter})")
         maps, targets, valid = afterstate_targets(path, args.states, args.top_k, args.probes, args.batch, args.seed,
-                                                  args.targets, args.horizon)
+                                                  args.targets, args.horizon, known)
         save_torch(cache, {"collection": collection, "maps": maps, "targets": targets, "valid": valid})
     collected = time.perf_counter() - started
     network = {"channels": args.channels, "embedding": args.embedding, "hidden": args.hidden}

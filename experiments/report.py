@@ -116,14 +116,17 @@ def search_variant(top_k: int, samples: int, actor_weight: float) -> str:
     return next(name for name, options in VARIANTS.items() if options == wanted)
 
 
+def listed(names: list[str]) -> str:
+    """["RS", "CUT-1", "CUT-2"] -> "RS, CUT-1 and CUT-2"; one name reads as itself."""
+    return names[0] if len(names) == 1 else f"{', '.join(names[:-1])} and {names[-1]}"
+
+
 def weights_label(weights: dict) -> str:
-    """{"rs": 0.03, "cut1": 0.1, "cut2": 0.03} -> "0.03 on RS and CUT-2, 0.1 on CUT-1"; three
-    datasets of one weight read "RS, CUT-1 and CUT-2"."""
+    """{"rs": 0.03, "cut1": 0.1, "cut2": 0.03} -> "0.03 on RS and CUT-2, 0.1 on CUT-1"."""
     datasets = {}
     for dataset, weight in weights.items():
         datasets.setdefault(weight, []).append(dataset.upper().replace("CUT", "CUT-"))
-    return ", ".join(f"{weight:g} on {', '.join(names[:-1])}{' and ' if len(names) > 1 else ''}{names[-1]}"
-                     for weight, names in datasets.items())
+    return ", ".join(f"{weight:g} on {listed(names)}" for weight, names in datasets.items())
 
 
 def zhao_table() -> str:

@@ -181,8 +181,10 @@ def test_an_afterstate_value_equal_to_the_probe_mean_makes_the_same_decisions(cr
 
 
 def test_a_fitted_afterstate_value_travels_in_its_checkpoint_and_its_absence_is_named(tmp_path):
-    from binpack.checkpoint import CheckpointError, export, policy_from_checkpoint, save_checkpoint, with_afterstate
-    from binpack.modules.afterstate import AfterstateValue
+    from binpack.checkpoint import (CheckpointError, export, load_checkpoint, policy_from_checkpoint, save_checkpoint,
+                                    with_afterstate)
+    from binpack.io import save_torch
+    from binpack.modules.afterstate import AfterstateEnsemble, AfterstateValue
 
     env, actor, critic, td = setup(critic_class=ValueNetwork)
     agent = {"name": "categorical", **{k: v for k, v in SHAPE.items() if k in ("channels", "embedding")},
@@ -206,3 +208,23 @@ def test_a_fitted_afterstate_value_travels_in_its_checkpoint_and_its_absence_is_
             assert torch.equal(loaded(td.clone())["action"], expected)
     with pytest.raises(CheckpointError, match="no afterstate value network"):
         policy_from_checkpoint(plain, env, search={**options, "afterstate": True})
+
+    other = AfterstateValue((10, 10, 10), channels=(8,), embedding=16, hidden=8)
+    joined = tmp_path / "ensemble.pt"
+    with_afterstate(plain, joined, AfterstateEnsemble([value, other]), {"members": [{}, {}]})
+    export(joined, shipped)
+    by_hand = CriticLookahead.from_env(env, actor, critic, **options,
+                                       afterstate=lambda maps: (value(maps) + other(maps)) / 2)
+    with torch.no_grad():
+        expected = by_hand(td.clone())["action"]
+        for member in (value, other):
+            alone = CriticLookahead.from_env(env, actor, critic, **options, afterstate=member)
+            assert not torch.equal(alone(td.clone())["action"], expected)
+        for path in (joined, shipped):
+            loaded = policy_from_checkpoint(path, env, search={**options, "afterstate": True})
+            assert torch.equal(loaded(td.clone())["action"], expected)
+    broken = load_checkpoint(joined)
+    broken["afterstate"]["members"][1]["weights"].pop("value.0.weight")
+    save_torch(tmp_path / "broken.pt", broken)
+    with pytest.raises(CheckpointError, match="afterstate value network does not load"):
+        policy_from_checkpoint(tmp_path / "broken.pt", env, search={**options, "afterstate": True})

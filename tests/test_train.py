@@ -678,7 +678,7 @@ def test_a_fixed_teacher_labels_with_its_checkpoints_search_whatever_the_runs_ne
         SearchTeacher(cfg, actor, critic, probe)
 
 
-@pytest.mark.parametrize("targets", ["critic", "rollout"])
+@pytest.mark.parametrize("targets", ["critic", "upcoming", "rollout"])
 def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_targets(tmp_path, targets):
     """experiments/afterstate_fit.py on a tiny PPO agent: the written copy carries the fitted
     network and its metrics, acts with search option afterstate, and a refit reads the kept targets."""
@@ -714,6 +714,66 @@ def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_
     assert second.returncode == 0, second.stderr[-3000:]
     assert json.loads(second.stdout)["collect_s"] < 1.0
     assert torch.equal(torch.load(out.with_suffix(".targets.pt"), weights_only=True)["targets"], targets)
+
+
+def test_afterstate_fit_extends_a_kept_collection_and_joins_copies_into_an_ensemble(tmp_path):
+    """--extend: 60 states from a kept collection of 30 are the 60 a fresh collection gets; a kept
+    collection of other arguments is refused by name. afterstate_ensemble: the copy's search values
+    an afterstate by the members' mean; a member fitted to another agent is refused by name."""
+    from omegaconf import OmegaConf
+
+    from binpack.checkpoint import CheckpointError, afterstate_from_payload, save_checkpoint
+    from binpack.factory import agent_config, make_agent, make_env
+    from binpack.train import run_config
+
+    cfg = tiny_config(*ZHAO, *CANDIDATES, "agent=categorical", "loss=ppo")
+    probe = make_env(cfg, batch_size=1)
+    sources = []
+    for seed in (0, 1):
+        torch.manual_seed(seed)
+        actor, critic = make_agent(cfg, probe)
+        sources.append(tmp_path / f"agent{seed}.pt")
+        save_checkpoint(sources[-1], env_config=run_config(cfg, probe), agent=agent_config(cfg),
+                        config=OmegaConf.to_container(cfg, resolve=True), actor=actor, critic=critic)
+
+    def fit(name, states, *extra, source=sources[0]):
+        command = [sys.executable, "experiments/afterstate_fit.py", "--checkpoint", str(source), "--out",
+                   str(tmp_path / f"{name}.pt"), "--states", str(states), "--batch", "20", "--top-k", "3",
+                   "--probes", "2", "--epochs", "1", *extra]
+        return subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+
+    for name, states, extra in (("fresh", 60, ()), ("short", 30, ()), ("long", 60, ("--extend", "short.targets.pt")),
+                                ("rollout", 60, ("--targets", "rollout", "--horizon", "0"))):
+        done = fit(name, states, *[str(tmp_path / e) if e.endswith(".pt") else e for e in extra])
+        assert done.returncode == 0, done.stderr[-3000:]
+    fresh, long = (torch.load(tmp_path / f"{n}.targets.pt", weights_only=True) for n in ("fresh", "long"))
+    assert fresh["collection"] == long["collection"]
+    assert all(torch.equal(fresh[key], long[key]) for key in ("maps", "targets", "valid"))
+    short = torch.load(tmp_path / "short.targets.pt", weights_only=True)
+    short["targets"] += 1.0  # the kept targets are taken as they are, not valued again
+    torch.save(short, tmp_path / "marked.targets.pt")
+    assert fit("reused", 60, "--extend", str(tmp_path / "marked.targets.pt")).returncode == 0
+    reused = torch.load(tmp_path / "reused.targets.pt", weights_only=True)["targets"]
+    assert torch.equal(reused[:30], fresh["targets"][:30] + 1.0) and torch.equal(reused[30:], fresh["targets"][30:])
+    refused = fit("other", 60, "--extend", str(tmp_path / "rollout.targets.pt"))
+    assert refused.returncode != 0 and "--extend" in refused.stderr and "rollout.targets.pt" in refused.stderr
+    assert fit("elsewhere", 30, source=sources[1]).returncode == 0
+
+    ensemble = experiment_script("afterstate_ensemble")
+    out = tmp_path / "joined.pt"
+    command = [sys.executable, "experiments/afterstate_ensemble.py", "--members", str(tmp_path / "fresh.pt"),
+               str(tmp_path / "rollout.pt"), "--out", str(out)]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    payload = load_checkpoint(out)
+    assert [m["targets"] for m in payload["afterstate"]["fit"]["members"]] == ["critic", "rollout"]
+    members = [afterstate_from_payload(load_checkpoint(tmp_path / f"{n}.pt")) for n in ("fresh", "rollout")]
+    maps = torch.randint(0, 5, (4, *probe.container[:2]))
+    with torch.no_grad():
+        assert torch.allclose(afterstate_from_payload(payload)(maps), (members[0](maps) + members[1](maps)) / 2)
+    assert all(torch.equal(payload["actor"][k], load_checkpoint(sources[0])["actor"][k]) for k in payload["actor"])
+    with pytest.raises(CheckpointError, match="elsewhere.pt: fitted to agent"):
+        ensemble.ensemble_of([tmp_path / "fresh.pt", tmp_path / "elsewhere.pt"])
 
 
 def test_a_shipped_checkpoints_fitted_copy_ships_beside_it_and_its_targets_stay_in_outputs():
@@ -771,11 +831,67 @@ def test_rollout_values_are_the_actors_return_after_each_action():
             assert values[row].item() == pytest.approx(expected, abs=1e-5), (horizon, row)
 
 
+def test_upcoming_values_are_the_critics_mean_over_the_episodes_next_items():
+    """afterstate_fit's upcoming targets: with one item, the critic's value of the state the env
+    makes with the real next item (rollout, horizon 0); with two, the mean of that and of the state
+    made with the item after it, as the env makes it when the two are swapped in the sequence."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from binpack.factory import make_agent, make_env
+    from binpack.modules.search import CriticLookahead
+
+    fit = experiment_script("afterstate_fit")
+    cfg = tiny_config(*ZHAO, *CANDIDATES, "agent=categorical", "loss=ppo")
+    env = make_env(cfg, batch_size=3, seed=4)
+    torch.manual_seed(0)
+    actor, critic = make_agent(cfg, env)
+    search = CriticLookahead.from_env(env, actor, critic, top_k=4)
+    td = env.reset()
+    for _ in range(9):
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            td = env.step(actor(td))["next"]
+    live = ~td["done"].view(-1)
+    assert live.all()
+    with torch.no_grad():
+        logits = actor(td.clone())["logits"]
+    chosen, feasible, _, after = search.top_afterstates(td, logits)
+    state = env.get_state().repeat_interleave(4)
+    items, exists = fit.upcoming_items(env.get_state(), 2)
+    cursor = env.get_state()["cursor"]
+    assert torch.equal(items[1, 1], env.get_state()["items"][1, cursor[1] + 2]) and exists.all()
+    copies = make_env(cfg, batch_size=12, seed=9)
+    real = fit.rollout_values(copies, actor, state, chosen.reshape(-1), 0.9, critic, 0)
+    swapped = state.clone()
+    rows = torch.arange(12)
+    after_next = swapped["items"][rows, swapped["cursor"] + 2].clone()
+    swapped["items"][rows, swapped["cursor"] + 2] = swapped["items"][rows, swapped["cursor"] + 1]
+    swapped["items"][rows, swapped["cursor"] + 1] = after_next
+    other = fit.rollout_values(copies, actor, swapped, chosen.reshape(-1), 0.9, critic, 0)
+    one = fit.upcoming_values(search, after, items[:, :1].repeat_interleave(4, 0), exists[:, :1].repeat_interleave(4, 0))
+    two = fit.upcoming_values(search, after, items.repeat_interleave(4, 0), exists.repeat_interleave(4, 0))
+    ok = feasible.reshape(-1)
+    assert ok.sum() > 6 and (real[ok] != 0).any()
+    assert torch.allclose(one[ok], real[ok], atol=1e-5)
+    assert torch.allclose(two[ok], (real[ok] + other[ok]) / 2, atol=1e-5)
+    last = env.get_state()
+    last["cursor"] = last["length"] - 1
+    _, none = fit.upcoming_items(last, 2)
+    assert not none.any()
+    assert (fit.upcoming_values(search, after[:3], items[:3], none) == 0).all()
+
+
 def test_centred_values_subtract_each_states_mean_over_its_valid_afterstates():
     centred = experiment_script("afterstate_fit").centred
     values = torch.tensor([[1.0, 2.0, 6.0], [4.0, 9.0, 9.0]])
     valid = torch.tensor([[True, True, True], [True, False, False]])
     assert torch.equal(centred(values, valid), torch.tensor([[-2.0, -1.0, 3.0], [0.0, 0.0, 0.0]]))
+
+
+def test_the_reports_weights_label_names_each_weights_datasets():
+    weights_label = experiment_script("report").weights_label
+    assert weights_label({"rs": 0.03, "cut1": 0.1, "cut2": 0.03}) == "0.03 on RS and CUT-2, 0.1 on CUT-1"
+    assert weights_label({"rs": 0.03, "cut1": 0.03, "cut2": 0.03}) == "0.03 on RS, CUT-1 and CUT-2"
+    assert weights_label({"cut2": 0.1}) == "0.1 on CUT-2"
 
 
 def test_search_sweep_drops_the_afterstate_results_of_a_refitted_network(tmp_path):

@@ -10,7 +10,9 @@ valuing every probe item's state, one small CNN pass over ``top_k`` maps per dec
 of ``top_k * samples`` feasibility kernels, candidate rankings and critic passes.
 ``experiments/afterstate_fit.py`` fits W to a trained agent's critic (the probe mean over fresh
 probe draws, or the value with the episode's real next item, on states the agent visits) and stores
-it in a copy of the agent's checkpoint.
+it in a copy of the agent's checkpoint. :class:`AfterstateEnsemble` is the mean of several such
+networks fitted to the same critic (``experiments/afterstate_ensemble.py``): members fitted to
+different targets err differently, and their mean orders afterstates better than either.
 
 Example:
     >>> import torch
@@ -18,6 +20,10 @@ Example:
     >>> value(torch.zeros(3, 10, 10, dtype=torch.long)).shape
     torch.Size([3])
     >>> AfterstateValue(**value.config()).config() == value.config()
+    True
+    >>> other = AfterstateValue(container=(10, 10, 10), channels=(8,), embedding=16, hidden=16)
+    >>> maps = torch.randint(0, 10, (3, 10, 10))
+    >>> torch.allclose(AfterstateEnsemble([value, other])(maps), (value(maps) + other(maps)) / 2)
     True
 """
 
@@ -55,3 +61,20 @@ class AfterstateValue(nn.Module):
         batch = height_maps.shape[:-2]
         planes = height_maps.reshape(-1, 1, L, W).float() / float(H)
         return self.value(self.encoder(planes)[1]).view(batch)
+
+
+class AfterstateEnsemble(nn.Module):
+    """The mean of the ``members``' values (:class:`AfterstateValue` networks of one container)."""
+
+    def __init__(self, members: Sequence[AfterstateValue]) -> None:
+        super().__init__()
+        if not members:
+            raise ValueError("AfterstateEnsemble needs at least one member")
+        containers = {member.container for member in members}
+        if len(containers) != 1:
+            raise ValueError(f"AfterstateEnsemble members were built for different containers: {sorted(containers)}")
+        self.members = nn.ModuleList(members)
+        self.container = members[0].container
+
+    def forward(self, height_maps: torch.Tensor) -> torch.Tensor:
+        return torch.stack([member(height_maps) for member in self.members]).mean(0)

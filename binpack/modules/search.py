@@ -126,28 +126,31 @@ class CriticLookahead(PackingModule):
         return cls(actor, critic, item_types_of(env.source), env.support, env.support_params,
                    env.reward_scale if reward_scale is None else reward_scale, **options)
 
-    def next_state_values(self, height_maps: torch.Tensor) -> torch.Tensor:
+    def next_state_values(self, height_maps: torch.Tensor, probes: torch.Tensor | None = None) -> torch.Tensor:
         """(n, m) the critic's value of the state of probe item ``probes[j]`` in
         ``height_maps[i]``: the max over the env's candidates of the twin-min Q, or V (0 where
-        it fits nowhere)."""
+        it fits nowhere). ``probes``: (m, 3) items for every map (default: the search's own) or
+        (n, m, 3), items of each map's own."""
         with torch.inference_mode():
-            values = self._next_state_values(height_maps)
+            values = self._next_state_values(height_maps, probes)
         return values.clone()  # a normal tensor, outside inference mode
 
-    def _next_state_values(self, height_maps: torch.Tensor) -> torch.Tensor:
+    def _next_state_values(self, height_maps: torch.Tensor, probes: torch.Tensor | None = None) -> torch.Tensor:
         q_critic = hasattr(self.critic, "q_values")
-        n, m = len(height_maps), len(self.probes)
-        sizes = oriented_sizes(self.probes, self.orientations)
+        n = len(height_maps)
+        probes = (self.probes if probes is None else probes).expand(n, -1, -1)
+        m = probes.shape[1]
+        sizes = oriented_sizes(probes, self.orientations)
         # one kernel pass per height map: the window statistics depend on the map only, and the
         # kernel takes the m probes' O orientations as m * O size rows
-        mask, z = self.kernel.compute(height_maps, sizes.reshape(1, -1, 3).expand(n, -1, -1))
+        mask, z = self.kernel.compute(height_maps, sizes.reshape(n, -1, 3))
         shape = (n * m, self.orientations, *self.container[:2])
         maps = height_maps.repeat_interleave(m, 0)
-        sizes = sizes.repeat(n, 1, 1)
+        sizes = sizes.reshape(n * m, self.orientations, 3)
         # V reads the state as it was trained on it: all K candidates
         features, valid, _ = rank_candidates(mask.view(shape), z.view(shape), sizes, maps,
                                              self.next_candidates if q_critic else self.num_candidates)
-        states = TensorDict({"height_map": maps, "items": self.probes.repeat(n, 1).unsqueeze(1), "candidates": features,
+        states = TensorDict({"height_map": maps, "items": probes.reshape(n * m, 1, 3), "candidates": features,
                              "action_mask": valid | ~valid.any(1, keepdim=True)}, batch_size=[n * m])
         return critic_state_values(self.critic, states, valid).view(n, m)
 
