@@ -3,12 +3,12 @@
 Each member is a copy ``experiments/afterstate_fit.py`` wrote for the same agent (the same
 source SHA-256: the networks were fitted to the same critic); members fitted to different targets
 (the probe mean, the real next item) err differently, so their mean
-(:class:`binpack.modules.afterstate.AfterstateEnsemble`) can order afterstates better than either.
-The written copy is the first member's agent (actor and critic) with the ensemble; its ``fit`` lists each member's
-fit record. ``--out`` may be one of the members (all are read first).
+(:class:`binpack.modules.afterstate.AfterstateEnsemble`) may order afterstates better than either.
+The written copy is the first member's agent (actor and critic) with the ensemble; its ``fit``
+lists each member's fit record. ``--out`` may be one of the members (all are read first).
 
-    python experiments/afterstate_ensemble.py --members checkpoints/afterstate/zhao2-cut1.pt \\
-        outputs/afterstate/zhao2-cut1-216k.pt --out checkpoints/afterstate/zhao2-cut1.pt
+    python experiments/afterstate_ensemble.py --members outputs/afterstate/zhao2-cut1-h0-216k.pt \
+        outputs/afterstate/zhao2-cut1-72k.pt --out outputs/afterstate/zhao2-cut1-ensemble.pt
 """
 
 from __future__ import annotations

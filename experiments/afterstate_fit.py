@@ -14,7 +14,8 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
    on the episode's real next items (to its end, or over ``--horizon`` items and the critic's value;
    ``--horizon 0``: the critic's value with the real next item, which follows the generator's order
    where the probe mean assumes any item may come next; noisier, but 8 times cheaper to collect, it
-   validated best on 2-orientation CUT-1 from 216,000 states and is shipped there);
+   validated best on 2-orientation CUT-1 from 216,000 states and is shipped there); or, with
+   ``--targets upcoming``, the critic's mean over the episode's next ``--probes`` items;
 3. fit W (Adam, ``--epochs`` passes) to the differences between the targets of one state's
    afterstates, which are all the search compares (a plain regression fitted the values across
    states, R^2 0.98, but not their order within a state: its search gained a third of the probe
@@ -22,7 +23,8 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
 4. write the agent's checkpoint plus W (``afterstate`` entry, with what it was fitted on and the
    held-out metrics) to ``--out`` (default: ``afterstate_path``, ``checkpoints/afterstate/`` for a
    shipped checkpoint). The collected targets are kept (``targets_path``) and reused by a refit
-   with the same collection arguments.
+   with the same collection arguments; ``--extend`` a kept file of fewer states to value only the
+   states past it (the same states, since the collection is seeded).
 
     python experiments/afterstate_fit.py --checkpoint checkpoints/zhao-cut2.pt [--states 12000]
     python experiments/afterstate_fit.py --checkpoint checkpoints/zhao2-cut1.pt --states 216000 --epochs 10 \
@@ -148,7 +150,7 @@ def afterstate_targets(path: Path, states: int, top_k: int, probes: int, batch: 
         chosen, feasible, _, after = search.top_afterstates(td[live], acted["logits"][live])
         n, k = chosen.shape
         if known is not None and sum(len(m) for m in maps) + n <= len(known["maps"]):
-            draw += 1
+            draw += 1  # the probe draws follow the batches, valued or not
             value = torch.zeros(n, k)
         elif targets == "rollout":
             if n * k not in copies:

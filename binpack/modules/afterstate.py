@@ -11,8 +11,9 @@ of ``top_k * samples`` feasibility kernels, candidate rankings and critic passes
 ``experiments/afterstate_fit.py`` fits W to a trained agent's critic (the probe mean over fresh
 probe draws, or the value with the episode's real next item, on states the agent visits) and stores
 it in a copy of the agent's checkpoint. :class:`AfterstateEnsemble` is the mean of several such
-networks fitted to the same critic (``experiments/afterstate_ensemble.py``): members fitted to
-different targets err differently, and their mean orders afterstates better than either.
+networks fitted to the same critic (``experiments/afterstate_ensemble.py``), for members fitted to
+different targets, which err differently (tried on 2-orientation CUT-1: higher on validation, level
+on the test files; the experiments report).
 
 Example:
     >>> import torch
