@@ -850,8 +850,7 @@ def test_upcoming_values_are_the_critics_mean_over_the_episodes_next_items():
     for _ in range(9):
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
             td = env.step(actor(td))["next"]
-    live = ~td["done"].view(-1)
-    assert live.all()
+    assert not td["done"].any()
     with torch.no_grad():
         logits = actor(td.clone())["logits"]
     chosen, feasible, _, after = search.top_afterstates(td, logits)
