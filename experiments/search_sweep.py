@@ -10,13 +10,19 @@ setting of ``SETTINGS``. Results go to ``results/search_sweep.json``; a setting 
 the test files (``experiments/evaluate_agents.py``) from these numbers alone.
 
     python experiments/search_sweep.py [--only checkpoints/zhao2-rs.pt ...] [--rerun] [--afterstate-only]
-        [--settings plain "top 5, 4 probes, actor weight 0.1" ...] [--copy outputs/afterstate/tried.pt]
+        [--settings plain "top 5, 4 probes, actor weight 0.1" ...] [--copy outputs/afterstate/tried.pt [--paired]]
 
 An agent's settings already in the results file (validated on as many sequences) are kept, not
 run again (a sweep stopped midway resumes), unless ``--rerun``. The settings whose ``samples`` is
 ``AFTERSTATE`` value the afterstates with the agent's fitted afterstate value network instead of
 probe items (the copy ``experiments/afterstate_fit.py`` writes: ``checkpoints/afterstate/`` for a
 shipped agent); they are skipped for an agent without one.
+
+``--copy`` validates a tried copy of one agent's checkpoint instead (another afterstate network,
+or a critic trained on), printed and not recorded: the afterstate settings by default, any with
+``--settings``. With ``--paired`` each setting is also validated on the agent itself, and the
+printout adds the mean per-sequence difference with its standard error: two searches on the same
+1,000 sequences differ by less than their own standard errors suggest, and this says by how much.
 """
 
 from __future__ import annotations
@@ -81,8 +87,14 @@ def search_options(setting) -> dict | None:
 
 
 def validation(agent: str, setting, copy: Path | None = None) -> float:
-    """The agent's validation with ``setting`` (an afterstate setting on ``copy``, a fitted copy
-    of its checkpoint, when given; else on its own)."""
+    """The agent's validation with ``setting``, on ``copy`` (a tried copy of its checkpoint)
+    when given."""
+    utilizations = sequence_utilizations(agent, setting, copy)
+    return sum(utilizations) / len(utilizations)
+
+
+def sequence_utilizations(agent: str, setting, copy: Path | None = None) -> list[float]:
+    """Each validation sequence's utilisation, in sequence order (:func:`validation`)."""
     from common import validation_env
 
     from binpack.checkpoint import policy_from_checkpoint
@@ -90,10 +102,22 @@ def validation(agent: str, setting, copy: Path | None = None) -> float:
 
     dataset, orientations = AGENTS[agent]
     env = validation_env(dataset, orientations, "zhao", batch_size=250)
-    path = copy if copy is not None and uses_afterstate(setting) else checkpoint_of(agent, uses_afterstate(setting))
+    path = copy if copy is not None else checkpoint_of(agent, uses_afterstate(setting))
     policy = policy_from_checkpoint(path, env, search=search_options(setting))
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)
-    return sum(r.utilization for r in records) / len(records)
+    return [r.utilization for r in records]
+
+
+def paired_difference(tried: list[float], base: list[float]) -> tuple[float, float]:
+    """The mean of ``tried - base`` over the same sequences and its standard error.
+
+    >>> [round(value, 4) for value in paired_difference([0.7, 0.8, 0.9], [0.6, 0.8, 0.8])]
+    [0.0667, 0.0333]
+    """
+    if len(tried) != len(base) or len(tried) < 2:
+        raise ValueError(f"a paired difference needs two runs of the same sequences (got {len(tried)} and {len(base)})")
+    differences = torch.tensor(tried, dtype=torch.float64) - torch.tensor(base, dtype=torch.float64)
+    return float(differences.mean()), float(differences.std() / len(differences) ** 0.5)
 
 
 def main() -> None:
@@ -103,18 +127,19 @@ def main() -> None:
     parser.add_argument("--afterstate-only", action="store_true", help="only the afterstate-value settings")
     parser.add_argument("--settings", nargs="*", choices=["plain", *(label_of(s) for s in SETTINGS if s)],
                         help="only these settings (default: all)")
-    parser.add_argument("--copy", type=Path, help="validate the afterstate settings of the one --only agent on this "
-                        "fitted copy (a network tried, not shipped); printed, not recorded")
+    parser.add_argument("--copy", type=Path, help="validate the one --only agent's afterstate settings (any with "
+                        "--settings) on this copy of its checkpoint (tried, not shipped); printed, not recorded")
+    parser.add_argument("--paired", action="store_true", help="with --copy: also validate the agent itself and print "
+                        "the per-sequence difference with its standard error")
     args = parser.parse_args()
     torch.set_num_threads(1)
     out = ROOT / "experiments" / "results" / "search_sweep.json"
+    if args.paired and args.copy is None:
+        raise SystemExit("--paired compares a --copy with its agent: name the copy")
     if args.copy is not None:
         if not args.only or len(args.only) != 1:
             raise SystemExit("--copy needs exactly one --only agent")
-        for setting in SETTINGS:
-            if uses_afterstate(setting) and (args.settings is None or label_of(setting) in args.settings):
-                print(f"{args.copy} {label_of(setting)}: {100 * validation(args.only[0], setting, args.copy):.2f}%",
-                      flush=True)
+        validate_copy(args.only[0], args.copy, args.settings, args.paired)
         return
     for agent in args.only or AGENTS:
         if not checkpoint_of(agent).exists():
@@ -140,6 +165,23 @@ def main() -> None:
                 value = validation(agent, setting)
                 print(f"{agent} {label}: {100 * value:.2f}%", flush=True)
                 record(out, agent, label, value, fitted)
+
+
+def validate_copy(agent: str, copy: Path, labels: list[str] | None, paired: bool) -> None:
+    """Prints the validation of ``copy`` with each setting of ``labels`` (default: the afterstate
+    ones), and with ``paired`` its per-sequence difference from the agent's own."""
+    for setting in SETTINGS:
+        label = "plain" if setting is None else label_of(setting)
+        if (label not in labels) if labels is not None else not uses_afterstate(setting):
+            continue
+        tried = sequence_utilizations(agent, setting, copy)
+        line = f"{copy} {label}: {100 * sum(tried) / len(tried):.2f}%"
+        if paired:
+            base = sequence_utilizations(agent, setting)
+            mean, error = paired_difference(tried, base)
+            line += (f" (the agent's own {100 * sum(base) / len(base):.2f}%; paired difference "
+                     f"{100 * mean:+.2f} +- {100 * error:.2f} over {len(tried)} sequences)")
+        print(line, flush=True)
 
 
 def afterstate_digest(agent: str) -> str | None:

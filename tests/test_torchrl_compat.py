@@ -2,7 +2,6 @@
 and the TorchRL behaviours the env relies on or works around (pinned here)."""
 
 import torch
-from tensordict import TensorDict
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
 from torchrl.envs.transforms import ActionMask
 from torchrl.envs.utils import check_env_specs

@@ -774,6 +774,15 @@ def test_afterstate_fit_extends_a_kept_collection_and_joins_copies_into_an_ensem
     assert all(torch.equal(payload["actor"][k], load_checkpoint(sources[0])["actor"][k]) for k in payload["actor"])
     with pytest.raises(CheckpointError, match="elsewhere.pt: fitted to agent"):
         ensemble.ensemble_of([tmp_path / "fresh.pt", tmp_path / "elsewhere.pt"])
+    # an ensemble among the members adds its own members: the copy's mean weighs every network alike
+    nested = tmp_path / "nested.pt"
+    command[command.index(str(tmp_path / "fresh.pt")):] = [str(out), str(tmp_path / "fresh.pt"), "--out", str(nested)]
+    done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    payload = load_checkpoint(nested)
+    assert [m["targets"] for m in payload["afterstate"]["fit"]["members"]] == ["critic", "rollout", "critic"]
+    with torch.no_grad():
+        assert torch.allclose(afterstate_from_payload(payload)(maps), (2 * members[0](maps) + members[1](maps)) / 3)
 
 
 def test_a_shipped_checkpoints_fitted_copy_ships_beside_it_and_its_targets_stay_in_outputs():
@@ -891,6 +900,16 @@ def test_the_reports_weights_label_names_each_weights_datasets():
     assert weights_label({"rs": 0.03, "cut1": 0.1, "cut2": 0.03}) == "0.03 on RS and CUT-2, 0.1 on CUT-1"
     assert weights_label({"rs": 0.03, "cut1": 0.03, "cut2": 0.03}) == "0.03 on RS, CUT-1 and CUT-2"
     assert weights_label({"cut2": 0.1}) == "0.1 on CUT-2"
+
+
+def test_search_sweep_paired_difference_is_the_mean_difference_and_its_standard_error():
+    search_sweep = experiment_script("search_sweep")
+    # differences 0.1, 0, 0.1: mean 1/15, sample standard deviation sqrt(1/300), error sqrt(1/900)
+    mean, error = search_sweep.paired_difference([0.7, 0.8, 0.9], [0.6, 0.8, 0.8])
+    assert mean == pytest.approx(1 / 15) and error == pytest.approx(1 / 30)
+    assert search_sweep.paired_difference([0.5, 0.6], [0.5, 0.6]) == (0.0, 0.0)
+    with pytest.raises(ValueError, match="same sequences"):
+        search_sweep.paired_difference([0.7, 0.8], [0.7])
 
 
 def test_search_sweep_drops_the_afterstate_results_of_a_refitted_network(tmp_path):
