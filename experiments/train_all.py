@@ -50,7 +50,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion-finetune-epochs8": 600_000, "zhao2-rs-ppo-diffusion-teacher": 500_000,
           "zhao-cut2-ppo-diffusion-teacher": 500_000, "zhao2-rs-ppo-diffusion-distil": 400_000,
           "zhao-cut2-ppo-diffusion-distil": 400_000, "zhao2-rs-ppo-diffusion-distil10": 300_000,
-          "zhao-cut2-ppo-diffusion-distil10": 300_000}
+          "zhao-cut2-ppo-diffusion-distil10": 300_000,
+          "zhao2-cut1-ppo-diffusion-critic": 400_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -150,6 +151,13 @@ def runs() -> dict[str, list[str]]:
     # twice the PPO epochs per collected batch (8 passes of 1,024-transition minibatches over 8,192 frames)
     table["zhao2-cut1-ppo-diffusion-transfer-epochs8"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"], "loss.epochs=8"]
     table["zhao-cut2-ppo-diffusion-finetune-epochs8"] = [*table["zhao-cut2-ppo-diffusion-finetune-full"], "loss.epochs=8"]
+    # the shipped 2-orientation CUT-1 agent's critic trained on alone, its actor frozen (actor_lr 0),
+    # for the search's values: the frozen actor validates alike at both ends and nowhere between
+    critic_only = {"init_from": "checkpoints/zhao2-cut1.pt", "optim.actor_lr": "0.0",
+                   "validation.every_frames": "1000000000"}
+    table["zhao2-cut1-ppo-diffusion-critic"] = [
+        *(o for o in table["zhao2-cut1-ppo-diffusion-transfer-epochs8"] if o.split("=")[0] not in critic_only),
+        *(f"{key}={value}" for key, value in critic_only.items())]
     # expert iteration on-policy: two PPO agents fine-tuned towards the weighted critic search on
     # their own networks (the setting and actor weight each chose on validation, "Search") labelling a
     # quarter of each batch, the cross-entropy hinged at probability 0.5, at a third of the rates
