@@ -40,7 +40,7 @@ from tensordict import TensorDictBase
 from torchrl.collectors.distributed import RayCollector  # imports without Ray (checked below)
 
 # keys of make_collector's common arguments that RayCollector hands to each worker's Collector
-COLLECTOR_KWARGS = ("auto_register_policy_transforms",)
+COLLECTOR_KWARGS = ("auto_register_policy_transforms", "exploration_type")
 
 
 def ray_init_config(cfg) -> dict[str, Any]:

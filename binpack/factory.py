@@ -29,6 +29,7 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
+from torchrl.envs.utils import ExplorationType
 
 from binpack.config import env_kwargs
 from binpack.config import plain as _plain
@@ -231,12 +232,16 @@ def anneal_learning_rates(cfg, optimizers: dict[str, torch.optim.Optimizer], fra
     return factor
 
 
+EXPLORATION = {"random": ExplorationType.RANDOM, "deterministic": ExplorationType.DETERMINISTIC}  # collector.exploration
+
+
 def make_collector(cfg, policy, env_seed: int, total_frames: int):
     """TorchRL collection of ``frames_per_batch = workers * envs * steps`` frames per batch:
     a ``Collector`` over one batched env (``collector.workers`` = 1), a ``MultiSyncCollector``
     of worker processes, or (``collector.backend=ray``) TorchRL's ``RayCollector``; with
     ``collector.sync=false`` a ``MultiAsyncCollector`` of worker processes that collect while
-    the learner trains, each batch one worker's ``envs * steps`` frames."""
+    the learner trains, each batch one worker's ``envs * steps`` frames. The policy acts as
+    ``collector.exploration`` says (:data:`EXPLORATION`): sampled, or its likeliest action."""
     from torchrl.collectors import Collector, MultiAsyncCollector, MultiSyncCollector
     from torchrl.envs import EnvCreator
 
@@ -256,11 +261,14 @@ def make_collector(cfg, policy, env_seed: int, total_frames: int):
 
         return EnvCreator(create)
 
+    if collector_cfg.exploration not in EXPLORATION:
+        raise ValueError(f"collector.exploration={collector_cfg.exploration!r}: expected one of {sorted(EXPLORATION)}")
     common = dict(
         frames_per_batch=frames_per_batch(cfg),
         total_frames=total_frames,
         max_frames_per_traj=-1,
         auto_register_policy_transforms=False,
+        exploration_type=EXPLORATION[collector_cfg.exploration],
     )
     if collector_cfg.backend == "ray" and not collector_cfg.sync:
         raise ValueError("collector.sync=false is for the local backend; the ray backend collects synchronously")

@@ -51,7 +51,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion-teacher": 500_000, "zhao2-rs-ppo-diffusion-distil": 400_000,
           "zhao-cut2-ppo-diffusion-distil": 400_000, "zhao2-rs-ppo-diffusion-distil10": 300_000,
           "zhao-cut2-ppo-diffusion-distil10": 300_000,
-          "zhao2-cut1-ppo-diffusion-critic": 400_000}
+          "zhao2-cut1-ppo-diffusion-critic": 400_000, "zhao2-cut1-ppo-diffusion-critic-greedy": 400_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -158,6 +158,10 @@ def runs() -> dict[str, list[str]]:
     table["zhao2-cut1-ppo-diffusion-critic"] = [
         *(o for o in table["zhao2-cut1-ppo-diffusion-transfer-epochs8"] if o.split("=")[0] not in critic_only),
         *(f"{key}={value}" for key, value in critic_only.items())]
+    # the same critic trained for the greedy actor the search continues with: the collector acts with
+    # the likeliest action, so GAE's targets are the deterministic policy's values
+    table["zhao2-cut1-ppo-diffusion-critic-greedy"] = [*table["zhao2-cut1-ppo-diffusion-critic"],
+                                                       "collector.exploration=deterministic"]
     # expert iteration on-policy: two PPO agents fine-tuned towards the weighted critic search on
     # their own networks (the setting and actor weight each chose on validation, "Search") labelling a
     # quarter of each batch, the cross-entropy hinged at probability 0.5, at a third of the rates

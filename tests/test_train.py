@@ -456,6 +456,32 @@ def test_collection_in_worker_processes_samples_reproducibly(collection):
     assert torch.equal(batches[0]["action"], batches[1]["action"])
 
 
+def test_the_collector_acts_as_collector_exploration_says():
+    """deterministic: each collected action is the actor's likeliest one; random: sampled."""
+    from hydra import compose, initialize_config_dir
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from binpack.factory import make_agent, make_collector, make_env
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        configs = {exploration: compose(config_name="train", overrides=[
+            "agent=categorical", *TINY, f"collector.exploration={exploration}"])
+            for exploration in ("random", "deterministic", "greedy")}
+    torch.manual_seed(0)
+    actor, _ = make_agent(configs["random"], make_env(configs["random"], batch_size=1))
+    with pytest.raises(ValueError, match="collector.exploration='greedy'"):
+        make_collector(configs["greedy"], actor, env_seed=3, total_frames=-1)
+    for exploration in ("random", "deterministic"):
+        collector = make_collector(configs[exploration], actor, env_seed=3, total_frames=-1)
+        try:
+            batch = next(iter(collector))
+        finally:
+            collector.shutdown()
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            likeliest = actor(batch.exclude("next").clone())["action"]
+        assert torch.equal(likeliest, batch["action"]) == (exploration == "deterministic"), exploration
+
+
 @pytest.mark.slow
 def test_a_tiny_run_with_async_collection_trains_and_counts_its_frames(tmp_path):
     result = train(tmp_path / "run", "collector.sync=false", "collector.total_frames=256")

@@ -11,6 +11,8 @@ sync: true                  # false (local backend): TorchRL's MultiAsyncCollect
 envs: 16
 steps: 16
 total_frames: 100000        # the paper: 1,000 epochs of at most 100 steps
+exploration: random         # random: actions sampled from the policy (every learner); deterministic:
+                            # its likeliest action (a critic trained for the greedy policy, actor frozen)
 init_frames: 2000           # transitions stored before the first SAC update
 candidate_features: true    # candidates mode: the env computes each state's candidate features once
                             # (CandidateFeatures transform); the policy and the loss read them and
