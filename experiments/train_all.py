@@ -152,7 +152,8 @@ def runs() -> dict[str, list[str]]:
     table["zhao2-cut1-ppo-diffusion-transfer-epochs8"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"], "loss.epochs=8"]
     table["zhao-cut2-ppo-diffusion-finetune-epochs8"] = [*table["zhao-cut2-ppo-diffusion-finetune-full"], "loss.epochs=8"]
     # the shipped 2-orientation CUT-1 agent's critic trained on alone, its actor frozen (actor_lr 0),
-    # for the search's values: the frozen actor validates alike at both ends and nowhere between
+    # for the search's values: the frozen actor validates alike at both ends and nowhere between (the
+    # weighted probe search on either critic did not gain: experiments/README.md, "What was tried")
     critic_only = {"init_from": "checkpoints/zhao2-cut1.pt", "optim.actor_lr": "0.0",
                    "validation.every_frames": "1000000000"}
     table["zhao2-cut1-ppo-diffusion-critic"] = [
