@@ -172,7 +172,8 @@ def validate_copy(agent: str, copy: Path, labels: list[str] | None, paired: bool
     ones), and with ``paired`` its per-sequence difference from the agent's own."""
     for setting in SETTINGS:
         label = "plain" if setting is None else label_of(setting)
-        if (label not in labels) if labels is not None else not uses_afterstate(setting):
+        wanted = label in labels if labels is not None else uses_afterstate(setting)
+        if not wanted:
             continue
         tried = sequence_utilizations(agent, setting, copy)
         line = f"{copy} {label}: {100 * sum(tried) / len(tried):.2f}%"
