@@ -9,9 +9,13 @@
   thread each) for ``--frames`` frames, for the tuned configuration
   (``+experiment=scale_diffusion``, replay ratio 1) in float32, with the learner in bfloat16
   (``precision=bfloat16``) and with async collection, PPO and the Table II defaults;
-  validation is off during the measurement.
+  validation is off during the measurement. The bfloat16 row is skipped (and says why) on a CPU
+  without native bfloat16 (AVX512-BF16 or AMX), where autocast emulates it: on an AVX2-only AMD
+  EPYC it ran at 151 against 1,111 frames/s in float32 (``--emulated-bfloat16``, below).
 
     python benchmarks/bench_agent.py --out benchmarks/results/agent.json
+    python benchmarks/bench_agent.py --rows 0 1 --frames 30000 --decisions 300 --emulated-bfloat16 \
+        --out benchmarks/results/agent-bfloat16-emulated.json   # what the skipped row would cost
 """
 
 from __future__ import annotations
@@ -26,9 +30,9 @@ from pathlib import Path
 import torch
 
 from binpack.envs import PackingEnv
-from binpack.factory import agent_dims, build_agent
+from binpack.factory import agent_dims, build_agent, native_bfloat16
 from binpack.io import write_atomic
-from binpack.rollout import decision_latency
+from binpack.rollout import cpu_model, decision_latency
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -74,13 +78,22 @@ TRAINING = [
 ]
 
 
-def training(frames: int) -> list[dict]:
+def training(frames: int, only: list[int] | None = None, emulated_bfloat16: bool = False) -> list[dict]:
+    """The rows of ``TRAINING`` (all, or those indexed by ``only``) trained for their share of
+    ``frames``; ``emulated_bfloat16`` runs the bfloat16 row also on a CPU without native bfloat16."""
     from hydra import compose, initialize_config_dir
 
     from binpack.train import train
 
     rows = []
-    for label, overrides, share in TRAINING:
+    for index, (label, overrides, share) in enumerate(TRAINING):
+        if only is not None and index not in only:
+            continue
+        if "precision=bfloat16" in overrides and native_bfloat16("cpu") is False and not emulated_bfloat16:
+            rows.append({"config": label, "overrides": overrides,
+                         "skipped": f"no native bfloat16 on this CPU ({cpu_model()}): autocast would emulate it"})
+            print(f"{label}: skipped, {rows[-1]['skipped']}", flush=True)
+            continue
         with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
             threads = [] if any(o.startswith("threads=") for o in overrides) else ["threads=2"]
             cfg = compose("train", overrides=[*overrides, *threads, "env=rs", "logger.wandb=false", "progress_bar=false",
@@ -137,12 +150,17 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "agent.json")
     parser.add_argument("--decisions", type=int, default=500)
     parser.add_argument("--frames", type=int, default=200000)
+    parser.add_argument("--rows", type=int, nargs="*", help="train only these rows of TRAINING (0-based)")
+    parser.add_argument("--emulated-bfloat16", action="store_true",
+                        help="run the bfloat16 row also where the CPU has no native bfloat16")
     args = parser.parse_args()
+    if args.rows is not None and not set(args.rows) <= set(range(len(TRAINING))):
+        parser.error(f"--rows: each must be in 0..{len(TRAINING) - 1}, got {args.rows}")
     replay = replay_bytes_per_transition()
     print(f"replay: {replay['bytes_per_transition']} bytes per transition, "
           f"{replay['gib_per_million']:.2f} GiB per 1,000,000", flush=True)
-    results = {"machine": platform.platform(), "replay": replay, "latency": latency(args.decisions),
-               "training": training(args.frames)}
+    results = {"machine": platform.platform(), "cpu": cpu_model(), "replay": replay, "latency": latency(args.decisions),
+               "training": training(args.frames, args.rows, args.emulated_bfloat16)}
     write_atomic(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
 

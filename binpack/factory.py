@@ -193,6 +193,26 @@ def learner_autocast(cfg):
     return torch.autocast(torch.device(cfg.get("device") or "cpu").type, dtype=PRECISIONS[precision])
 
 
+def native_bfloat16(device) -> bool | None:
+    """Whether ``device`` computes bfloat16 natively (a CUDA GPU that supports it; a CPU with
+    AVX512-BF16 or AMX), None where torch cannot tell. Without it autocast's bfloat16 is
+    emulated: the tuned loop ran 7.4 times slower than in float32 on an AVX2-only AMD EPYC
+    (``benchmarks/results/agent-bfloat16-emulated.json``).
+
+    >>> native_bfloat16("meta") is None
+    True
+    """
+    device = torch.device(device or "cpu")
+    if device.type == "cuda":
+        return torch.cuda.is_available() and torch.cuda.is_bf16_supported()
+    if device.type != "cpu":
+        return None
+    probes = [getattr(torch.cpu, name, None) for name in ("_is_avx512_bf16_supported", "_is_amx_tile_supported")]
+    if any(probe is None for probe in probes):
+        return None
+    return any(probe() for probe in probes)
+
+
 def make_optimizers(cfg, loss) -> dict[str, torch.optim.Optimizer]:
     """Adam for the actor (mask predictor included), the critic(s) and (SAC) the temperature."""
     optim = cfg.optim

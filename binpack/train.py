@@ -59,6 +59,7 @@ from binpack.factory import (
     make_loss,
     make_optimizers,
     make_replay_buffer,
+    native_bfloat16,
     stored_transitions,
 )
 from binpack.modules import logits_module_of
@@ -284,6 +285,9 @@ def train(cfg, run_dir: Path) -> dict:
     # a bad anneal_from_frames or precision fails here, not later
     anneal_learning_rates(cfg, optimizers, progress["frames"])
     learner_autocast(cfg)  # builds the context without entering it: the check alone
+    if cfg.get("precision") == "bfloat16" and native_bfloat16(cfg.get("device")) is False:
+        log.warning("precision=bfloat16 on %s, which has no native bfloat16 (AVX512-BF16, AMX or a bfloat16 "
+                    "GPU): autocast emulates it, several times slower than precision=float32", cfg.get("device") or "cpu")
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final

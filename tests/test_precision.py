@@ -10,7 +10,7 @@ import torch
 from omegaconf import OmegaConf
 
 from binpack.envs import PackingEnv
-from binpack.factory import learner_autocast
+from binpack.factory import learner_autocast, native_bfloat16
 from binpack.modules import CategoricalLogits, DiffusionLogits, TwinQCritic, ValueNetwork, make_actor
 from binpack.modules.precision import OutputConv2d, OutputLinear, output_addmm
 from binpack.objectives import PackingSACLoss
@@ -198,6 +198,35 @@ def test_only_the_learners_losses_run_under_autocast(tmp_path, monkeypatch, loss
 def test_an_unknown_precision_is_refused_with_the_key_named():
     with pytest.raises(ValueError, match="precision='float16'"):
         learner_autocast(OmegaConf.create({"precision": "float16", "device": "cpu"}))
+
+
+@pytest.mark.parametrize("avx512_bf16, amx, native", [(False, False, False), (True, False, True),
+                                                      (False, True, True), (None, True, None)])
+def test_native_bfloat16_reads_the_cpus_units(monkeypatch, avx512_bf16, amx, native):
+    """A CPU computes bfloat16 natively with AVX512-BF16 or AMX; where torch lacks a probe
+    (None here: the private function missing), it cannot tell."""
+    for name, supported in (("_is_avx512_bf16_supported", avx512_bf16), ("_is_amx_tile_supported", amx)):
+        if supported is None:
+            monkeypatch.delattr(torch.cpu, name)
+        else:
+            monkeypatch.setattr(torch.cpu, name, lambda supported=supported: supported)
+    assert native_bfloat16("cpu") is native
+    assert native_bfloat16(None) is native  # cfg.device unset: the CPU
+
+
+@pytest.mark.parametrize("native, warned", [(False, True), (True, False), (None, False)])
+def test_a_bfloat16_run_warns_where_the_device_has_no_native_bfloat16(tmp_path, monkeypatch, caplog, native, warned):
+    from hydra import compose, initialize_config_dir
+
+    from binpack import train as train_module
+    from tests.test_train import TINY
+
+    monkeypatch.setattr(train_module, "native_bfloat16", lambda device: native)
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose("train", overrides=[*TINY, "precision=bfloat16", "collector.total_frames=0"])
+    with caplog.at_level("WARNING", logger="binpack.train"):
+        train_module.train(cfg, tmp_path / "run")
+    assert any("no native bfloat16" in record.getMessage() for record in caplog.records) is warned
 
 
 @pytest.mark.slow
