@@ -28,6 +28,7 @@ Example:
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import torch
@@ -74,6 +75,7 @@ def load_checkpoint(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path}: checkpoint not found")
+    _check_archive(path)
     try:
         # weights_only: a checkpoint is plain data (tensors, dicts, lists, numbers, strings);
         # unpickling arbitrary objects would run whatever code a crafted file carries
@@ -91,7 +93,24 @@ def load_checkpoint(path) -> dict:
     for key in ("actor", "critic"):
         if not payload[key]:
             raise CheckpointError(f"{path}: the checkpoint's {key!r} state dict is empty (no weights)")
+        for name, value in payload[key].items():
+            if isinstance(value, torch.Tensor) and value.is_floating_point() and not torch.isfinite(value).all():
+                raise CheckpointError(f"{path}: the checkpoint's {key} weight {name!r} is not finite (NaN or inf)")
     return payload
+
+
+def _check_archive(path: Path) -> None:
+    """torch.load does not check the zip archive's CRC-32s, so bytes changed inside the weights
+    would load as other weights: check them first (torch's legacy non-zip files have none)."""
+    if not zipfile.is_zipfile(path):
+        return
+    try:
+        with zipfile.ZipFile(path) as archive:
+            damaged = archive.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError) as error:
+        raise CheckpointError(f"{path}: not a readable checkpoint ({type(error).__name__}: {error})") from None
+    if damaged is not None:
+        raise CheckpointError(f"{path}: the file is damaged (its record {damaged!r} fails its CRC-32 check)")
 
 
 def check_env_compatible(payload: dict, env, path="checkpoint") -> None:

@@ -22,7 +22,9 @@ from pathlib import Path
 from binpack.config import env_kwargs
 from binpack.evaluate import (
     CONFIG_DIR,
+    OPEN_MAPPINGS,
     _check_overrides,
+    check_added_keys,
     evaluate,
     exit_on_bad_input,
     resolve_path,
@@ -133,10 +135,11 @@ def _published_cell(value) -> str:
 
 
 def main() -> None:
-    import hydra
-    from omegaconf import DictConfig, OmegaConf
-
     import sys
+
+    import hydra
+    from hydra.core.hydra_config import HydraConfig
+    from omegaconf import DictConfig, OmegaConf
 
     with exit_on_bad_input("binpack.compare"):
         _check_overrides(sys.argv[1:], "compare")
@@ -144,6 +147,7 @@ def main() -> None:
     @hydra.main(config_path=str(CONFIG_DIR), config_name="compare", version_base="1.3")
     def app(cfg: DictConfig) -> None:
         with exit_on_bad_input("binpack.compare"):
+            check_added_keys(cfg, list(HydraConfig.get().overrides.task), open_mappings=OPEN_MAPPINGS["compare"])
             if cfg.setting not in cfg.settings:
                 raise ValueError(f"unknown setting {cfg.setting!r}; expected one of {sorted(cfg.settings)}")
             setting = OmegaConf.to_container(cfg.settings[cfg.setting], resolve=True)

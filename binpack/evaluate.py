@@ -271,6 +271,7 @@ def _hydra_main() -> None:
                     if o.lstrip("+~").startswith("env.")}
         run["hydra"] = HydraConfig.get()
         with exit_on_bad_input("binpack.evaluate"):
+            check_added_keys(cfg, list(HydraConfig.get().overrides.task))  # a multirun's jobs too
             if not isinstance(cfg.eval.out, str) or (Path(cfg.eval.out).exists() and not Path(cfg.eval.out).is_dir()):
                 raise ValueError(f"eval.out must name a folder, got {cfg.eval.out!r}")
             env_config = env_kwargs(cfg.env)
@@ -326,6 +327,7 @@ def _check_overrides(args: list[str], config_name: str) -> None:
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose(config_name, overrides=list(args))
             OmegaConf.to_container(cfg, resolve=True)
+        check_added_keys(cfg, list(args), open_mappings=OPEN_MAPPINGS.get(config_name, ()))
     except (HydraException, OmegaConfBaseException) as error:
         lines = []
         for part in (error, error.__cause__):
@@ -334,6 +336,53 @@ def _check_overrides(args: list[str], config_name: str) -> None:
             text = str(part).split("Config search path:")[0]
             lines += [line.strip() for line in text.splitlines()[: None if part is error else 1] if line.strip()]
         raise ValueError(" ".join(dict.fromkeys(lines)) or type(error).__name__) from None
+
+
+# mappings of a config that take new entries although they have some: compare's env settings
+OPEN_MAPPINGS = {"compare": ("settings",)}
+
+
+def check_added_keys(cfg, overrides: list[str], config_dir: Path = CONFIG_DIR, open_mappings=()) -> None:
+    """Refuse a key added with ``+key=value`` unless it goes into a free-form options mapping
+    (one that is empty without the command line's additions, such as ``policy_options`` or
+    ``env.item_options``, whose consumers check each option by name, or one of ``open_mappings``).
+    Elsewhere an added key is read by no one, so ``+env.orientation=1`` (a typo of
+    ``env.orientations``) would quietly change nothing. Config groups (``+experiment=scale``)
+    and ``hydra.*`` keys are left alone.
+
+    >>> from omegaconf import OmegaConf
+    >>> cfg = OmegaConf.create({"env": {"orientations": 6, "orientation": 1}, "policy_options": {"search": 1}})
+    >>> check_added_keys(cfg, ["+policy_options.search=1"])
+    >>> check_added_keys(cfg, ["+env.orientation=1"])
+    Traceback (most recent call last):
+    ...
+    ValueError: +env.orientation=1: the config has no key 'env.orientation' (env takes no new keys; a typo?)
+    """
+    from omegaconf import OmegaConf
+
+    added = {}
+    for override in overrides:
+        if not override.startswith("+") or override.startswith("++") or "=" not in override:
+            continue
+        key = override[1:].split("=", 1)[0].split("@", 1)[0]
+        if key.split(".")[0].split("/")[0] == "hydra" or (Path(config_dir) / key.replace(".", "/")).is_dir():
+            continue
+        added[key] = override
+
+    def empty_without_additions(prefix: str) -> bool:
+        node = OmegaConf.select(cfg, prefix)
+        if not OmegaConf.is_dict(node):
+            return False
+        depth = prefix.count(".") + 2
+        added_here = {".".join(k.split(".")[:depth]) for k in added}
+        return all(f"{prefix}.{name}" in added_here for name in node.keys())
+
+    for key, override in added.items():
+        parts = key.split(".")
+        ancestors = [".".join(parts[:depth]) for depth in range(1, len(parts))]
+        if not any(name in open_mappings or empty_without_additions(name) for name in ancestors):
+            parent = ancestors[-1] if ancestors else "the top level"
+            raise ValueError(f"{override}: the config has no key {key!r} ({parent} takes no new keys; a typo?)")
 
 
 def _run_record(cfg, hydra_cfg) -> dict:

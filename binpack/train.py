@@ -36,6 +36,7 @@ import contextlib
 import json
 import logging
 import signal
+import sys
 import threading
 import time
 from pathlib import Path
@@ -466,8 +467,11 @@ def main() -> None:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig
 
-    from binpack.evaluate import CONFIG_DIR
+    from binpack.evaluate import CONFIG_DIR, _check_overrides, check_added_keys
     from binpack.factory import finish_loggers
+
+    with exit_on_bad_input("binpack.train"):
+        _check_overrides(sys.argv[1:], "train")
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
     def app(cfg: DictConfig) -> None:
@@ -476,6 +480,7 @@ def main() -> None:
         # of a multirun one after another in this process, each must log into its own
         try:
             with exit_on_bad_input("binpack.train"):
+                check_added_keys(cfg, list(HydraConfig.get().overrides.task))  # a multirun's jobs too
                 progress = train(cfg, run_dir)
         except BaseException:
             finish_loggers(exit_code=1)

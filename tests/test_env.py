@@ -1,9 +1,12 @@
 """The batched PackingEnv under TorchRL: specs, resets, collectors, errors, gymnasium."""
 
 import itertools
+import json
+import re
 import warnings
 
 import gymnasium as gym
+import numpy as np
 import pytest
 import torch
 from gymnasium.utils.env_checker import check_env
@@ -198,6 +201,22 @@ def test_placed_boxes_match_the_placements():
 def test_bad_options_fail_with_a_clear_message(kwargs, message):
     with pytest.raises(ValueError, match=message):
         PackingEnv(**kwargs)
+
+
+def test_an_item_too_large_in_a_sequence_file_is_named_by_file_sequence_and_item(tmp_path):
+    path = tmp_path / "large.json"
+    path.write_text(json.dumps({"sequences": [[[2, 2, 2]], [[2, 2, 2], [3, 3, 3], [11, 2, 2]]]}))
+    with pytest.raises(ValueError, match=re.escape(f"{path}: sequence 1 item 2: item [11, 2, 2] does not fit the "
+                                                   "container (10, 10, 10) in any of its 6 allowed orientation(s)")):
+        PackingEnv(items=str(path), orientations=6)
+
+
+def test_a_container_of_numpy_or_tensor_ints_is_taken_as_ints():
+    for container in (tuple(np.array([6, 6, 4])), torch.tensor([6, 6, 4])):
+        env = PackingEnv(items=[[[2, 2, 2]]], container=container)
+        assert env.container == (6, 6, 4) and all(type(side) is int for side in env.container)
+    with pytest.raises(ValueError, match="three positive ints"):
+        PackingEnv(container=np.array([6.0, 6.0, 4.0]))
 
 
 def test_item_fitting_only_when_rotated_is_accepted():

@@ -134,6 +134,14 @@ def test_malformed_files_fail_clearly(tmp_path, content, message):
         load_sequences(path)
 
 
+@pytest.mark.parametrize("content", [b"garbage, not numpy", b"PK\x03\x04 truncated zip"])
+def test_a_file_named_npz_that_is_no_npz_archive_says_so(tmp_path, content):
+    path = tmp_path / "bad.npz"
+    path.write_bytes(content)
+    with pytest.raises(SequenceFileError, match=r"bad.npz: not an NPZ archive \(a zip of .npy arrays"):
+        load_sequences(path)
+
+
 def test_missing_and_unknown_files_fail_clearly(tmp_path):
     with pytest.raises(SequenceFileError, match="not found"):
         load_sequences(tmp_path / "missing.pt")

@@ -5,13 +5,16 @@ naming the problem; for the CLIs one line on stderr and exit status 2), and an e
 import base64
 import json
 import os
+import re
 import subprocess
 import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 import binpack.evaluate as harness
 from binpack.checkpoint import CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
@@ -285,6 +288,36 @@ def test_a_malformed_checkpoint_is_a_checkpoint_error(tmp_path, changes, message
         policy_from_checkpoint(path, env)
 
 
+def test_a_checkpoint_with_a_non_finite_weight_is_refused_with_the_weight_named(tmp_path):
+    path = tmp_path / "tiny.pt"
+    tiny_checkpoint(path)
+    payload = torch.load(path, weights_only=True)
+    name = next(iter(payload["critic"]))
+    payload["critic"][name] = payload["critic"][name].clone().fill_(float("nan"))
+    torch.save(payload, path)
+    with pytest.raises(CheckpointError, match=f"the checkpoint's critic weight '{re.escape(name)}' is not finite"):
+        load_checkpoint(path)
+
+
+def test_bytes_changed_inside_a_checkpoints_weights_are_refused_not_evaluated(tmp_path):
+    """torch.load reads such a file without complaint (its weights are simply other numbers);
+    the archive's CRC-32s catch it."""
+    path = tmp_path / "tiny.pt"
+    tiny_checkpoint(path)
+    data = bytearray(path.read_bytes())
+    with zipfile.ZipFile(path) as archive:  # the first tensor record's bytes
+        record = next(info for info in archive.infolist() if "/data/" in info.filename)
+    # after the record's local header: 30 bytes, then its name and its own extra field
+    name_length, extra_length = (int.from_bytes(data[record.header_offset + at:][:2], "little") for at in (26, 28))
+    start = record.header_offset + 30 + name_length + extra_length
+    data[start] ^= 0x01  # one bit of the first weight
+    path.write_bytes(bytes(data))
+    torch.load(path, weights_only=True)  # what the check guards against: this alone loads
+    with pytest.raises(CheckpointError, match=f"the file is damaged \\(its record '{re.escape(record.filename)}' "
+                                              "fails its CRC-32 check\\)"):
+        load_checkpoint(path)
+
+
 def test_a_sound_tiny_checkpoint_still_loads(tmp_path):
     env = tiny_checkpoint(tmp_path / "tiny.pt")
     assert policy_from_checkpoint(tmp_path / "tiny.pt", env)(env.reset())["action"].shape == (1,)
@@ -363,6 +396,9 @@ EVALUATE_BAD = [
     (["env.reward_scale=nan"], "reward_scale must be a finite number"),
     (["+env.item_options.foo=1", "data.path=null"], "item_options ['foo'] do not apply to a sequence file"),
     (["+policy_options.foo=1"], "unknown options ['foo'] for heuristic 'dbl'"),
+    (["+env.orientation=1"], "+env.orientation=1: the config has no key 'env.orientation'"),
+    (["+eval.bogus=1"], "+eval.bogus=1: the config has no key 'eval.bogus' (eval takes no new keys"),
+    (["+bogus=1"], "+bogus=1: the config has no key 'bogus' (the top level takes no new keys"),
     (["eval.physics=3"], "eval.physics must be true, false or a mapping"),
     (["policy={inputs}/no-env.pt"], "no-env.pt: the checkpoint has no 'env' entry"),
     (["policy={inputs}/empty.pt"], "empty.pt: the checkpoint's 'actor' state dict is empty"),
@@ -384,7 +420,7 @@ def test_every_bad_input_to_evaluate_is_one_line_and_status_2(tmp_path, cli_inpu
 
 COMPARE_BAD = [
     (["eval.foo=1"], "Key 'foo' is not in struct"),
-    (["+eval.foo=1"], "unknown eval options ['foo']"),
+    (["+eval.foo=1"], "+eval.foo=1: the config has no key 'eval.foo'"),
     (["policies=[nope]"], "unknown policy 'nope'"),
     (["policies=dbl"], "policies must be a list"),
     (["datasets=[xx]"], "unknown dataset 'xx'"),
@@ -392,6 +428,21 @@ COMPARE_BAD = [
     (["eval.latency_decisions=0"], "eval.latency_decisions must be an int >= 1"),
     (["eval.num_sequences=0"], "num_sequences must be an int >= 1"),
 ]
+
+
+def test_an_added_key_is_taken_only_where_a_mapping_is_open_to_new_keys():
+    cfg = OmegaConf.create({"env": {"orientations": 6, "item_options": {"sides": [2, 5]}},
+                            "policy_options": {"search": {"top_k": 3}}, "settings": {"paper": {}, "mine": {}},
+                            "bogus": 1})
+    taken = ["+policy_options.search.top_k=3", "+env.item_options.sides=[2,5]", "+experiment=scale",
+             "+hydra.job.chdir=true", "++env.orientations=6", "env.orientations=6"]
+    harness.check_added_keys(cfg, taken)
+    harness.check_added_keys(cfg, ["+settings.mine={}"], open_mappings=("settings",))
+    for override, parent in (("+settings.mine={}", "settings"), ("+env.orientations=6", "env"),
+                             ("+bogus=1", "the top level")):
+        with pytest.raises(ValueError, match=re.escape(f"{override}: the config has no key "
+                                                       f"'{override[1:].split('=')[0]}' ({parent} takes no new keys")):
+            harness.check_added_keys(cfg, [override])
 
 
 def test_every_bad_input_to_compare_is_one_line_and_status_2(tmp_path):

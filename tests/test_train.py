@@ -194,9 +194,25 @@ def test_stop_on_sigterm_sets_its_event_once_then_restores_the_previous_handler(
         signal.signal(signal.SIGTERM, previous)
 
 
-def test_unknown_config_key_fails_clearly(tmp_path):
-    result = train(tmp_path / "run", "optim.lr=1")
-    assert result.returncode != 0 and "Key 'lr' is not in struct" in result.stderr
+@pytest.mark.parametrize("override, message", [
+    ("optim.lr=1", "Key 'lr' is not in struct"),
+    # Hydra's own advice for the line above: an added key no one reads, refused by name
+    ("+optim.lr=1", "+optim.lr=1: the config has no key 'optim.lr' (optim takes no new keys; a typo?)"),
+])
+def test_unknown_config_key_fails_in_one_line_with_status_2(tmp_path, override, message):
+    result = train(tmp_path / "run", override)
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1 and lines[0].startswith("binpack.train: error: "), result.stderr
+    assert message in lines[0]
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_a_multiruns_job_refuses_an_added_key_by_name(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "binpack.train", "-m", *TINY, "+env.orientation=1,2",
+                             f"hydra.sweep.dir={tmp_path / 'sweep'}"], capture_output=True, text=True, cwd=ROOT)
+    assert result.returncode == 2 and "+env.orientation=1: the config has no key 'env.orientation'" in result.stderr
+    assert not list((tmp_path / "sweep").rglob("checkpoint.pt"))
 
 
 def small_problem(agent: str, loss: str):

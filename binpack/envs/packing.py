@@ -117,8 +117,9 @@ class PackingEnv(EnvBase):
             container = tuple(container)
         except TypeError:
             container = (container,)
-        if len(container) != 3 or not all(isinstance(v, int) and not isinstance(v, bool) and v > 0 for v in container):
+        if len(container) != 3 or not all(is_int(v) and v > 0 for v in container):
             raise ValueError(f"container must be three positive ints (L, W, H), got {container!r}")
+        container = tuple(int(v) for v in container)  # numpy or tensor ints too
         if not is_int(orientations) or orientations not in ORIENTATIONS:
             raise ValueError(f"orientations must be one of the ints {sorted(ORIENTATIONS)}, got {orientations!r}")
         orientations = int(orientations)
@@ -177,14 +178,19 @@ class PackingEnv(EnvBase):
             sizes = getattr(source, "items", None)
         if sizes is None:
             return  # cut pieces fit by construction
+        shape = sizes.shape[:-1]  # (S, T) for sequences: the bad item is named by its place
         sizes = sizes.reshape(-1, 3)
-        sizes = sizes[(sizes > 0).all(1)]
         container = torch.tensor(self.container)
         fits = (oriented_sizes(sizes, self.num_orientations) <= container).all(-1).any(-1)
+        fits |= ~(sizes > 0).all(1)  # padding
         if not fits.all():
-            bad = sizes[~fits][0].tolist()
+            first = int((~fits).nonzero()[0])
+            where = ""
+            if len(shape) == 2:
+                sequence, item = divmod(first, shape[1])
+                where = f"{getattr(source, 'name', 'sequences')}: sequence {sequence} item {item}: "
             raise ValueError(
-                f"item {bad} does not fit the container {self.container} in any of its "
+                f"{where}item {sizes[first].tolist()} does not fit the container {self.container} in any of its "
                 f"{self.num_orientations} allowed orientation(s)"
             )
 

@@ -25,6 +25,7 @@ Example:
 from __future__ import annotations
 
 import json
+import zipfile
 from pathlib import Path
 from typing import Sequence
 
@@ -66,6 +67,8 @@ def read_sequence_file(path: str | Path) -> tuple[list[list[list[float]]], tuple
                 container = data.get("container")
                 data = data["sequences"]
         else:
+            if not zipfile.is_zipfile(path):  # np.load would read it as a pickle and say so
+                raise SequenceFileError(f"{path}: not an NPZ archive (a zip of .npy arrays, as numpy.savez writes)")
             with np.load(path) as archive:
                 if "items" not in archive or "lengths" not in archive:
                     raise SequenceFileError(f"{path}: NPZ needs 'items' and 'lengths' arrays, has {sorted(archive)}")
