@@ -240,6 +240,9 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
                                              "at 426k",
     "zhao2-cut1-ppo-diffusion-transfer-epochs8": "2 orientations, CUT-1, `zhao2-cut1-ppo-diffusion-transfer-exact` with 8 "
                                                  "PPO epochs per batch instead of 4; stopped at 631k",
+    "zhao2-cut1-ppo-diffusion-transfer-long": "2 orientations, CUT-1, `zhao2-cut1-ppo-diffusion-transfer-exact` over 1.2M "
+                                              "frames instead of 0.8M (the rates annealed to 0 over all of them); 1,000 validation "
+                                              "sequences; 1.2M: 74.1%",
     "zhao-cut2-ppo-diffusion-finetune-epochs8": "CUT-2, `zhao-cut2-ppo-diffusion-finetune-full` with 8 PPO epochs per "
                                                 "batch instead of 4; stopped at 410k",
     "zhao-cut2-ppo-diffusion-teacher": "CUT-2, expert iteration: the shipped agent fine-tuned towards the weighted critic "

@@ -51,7 +51,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion-teacher": 500_000, "zhao2-rs-ppo-diffusion-distil": 400_000,
           "zhao-cut2-ppo-diffusion-distil": 400_000, "zhao2-rs-ppo-diffusion-distil10": 300_000,
           "zhao-cut2-ppo-diffusion-distil10": 300_000,
-          "zhao2-cut1-ppo-diffusion-critic": 400_000, "zhao2-cut1-ppo-diffusion-critic-greedy": 400_000}
+          "zhao2-cut1-ppo-diffusion-critic": 400_000, "zhao2-cut1-ppo-diffusion-critic-greedy": 400_000,
+          "zhao2-cut1-ppo-diffusion-transfer-long": 1_200_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -151,6 +152,10 @@ def runs() -> dict[str, list[str]]:
     # twice the PPO epochs per collected batch (8 passes of 1,024-transition minibatches over 8,192 frames)
     table["zhao2-cut1-ppo-diffusion-transfer-epochs8"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"], "loss.epochs=8"]
     table["zhao-cut2-ppo-diffusion-finetune-epochs8"] = [*table["zhao-cut2-ppo-diffusion-finetune-full"], "loss.epochs=8"]
+    # the exact-ratio CUT-1 transfer over 1.5 times its frames, the rates annealed over all of them (its
+    # validation still rose when the 800,000-frame run's rates ran out): 74.1 % at the end, no gain
+    table["zhao2-cut1-ppo-diffusion-transfer-long"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"],
+                                                       "validation.every_frames=200000"]
     # the shipped 2-orientation CUT-1 agent's critic trained on alone, its actor frozen (actor_lr 0),
     # for the search's values: the frozen actor validates alike at both ends and nowhere between (the
     # weighted probe search on either critic did not gain: experiments/README.md, "What was tried")

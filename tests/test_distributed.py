@@ -6,11 +6,13 @@ Needs the ``distributed`` extra (CI installs it): without Ray this module fails,
 
 import copy
 import json
+from datetime import timedelta
 from pathlib import Path
 
 import pytest
 import ray  # noqa: F401  (the distributed extra; an ImportError here fails the module)
 import torch
+import torchrl.weight_update._ray
 from hydra import compose, initialize_config_dir
 
 from helpers import logits_made_by
@@ -41,9 +43,13 @@ def local_ray():
     for the whole module: collectors find Ray initialised, use it and leave it running."""
     settings = ray_init_config(config())
     assert settings["address"] == "local" and settings["num_cpus"] == WORKERS and not settings["include_dashboard"]
-    ray.init(**settings)
-    yield
-    ray.shutdown()
+    with pytest.MonkeyPatch.context() as patch:
+        # TorchRL's Ray weight sync waits 60 s for the workers to join its process group; on a
+        # machine as loaded as CI's (two test processes beside Ray's) a worker's start took longer
+        patch.setattr(torchrl.weight_update._ray, "_DIST_TIMEOUT", timedelta(minutes=10))
+        ray.init(**settings)
+        yield
+        ray.shutdown()
 
 
 def collector_of(cfg, total_frames=-1, seed=0):
