@@ -154,8 +154,7 @@ def runs() -> dict[str, list[str]]:
     table["zhao-cut2-ppo-diffusion-finetune-epochs8"] = [*table["zhao-cut2-ppo-diffusion-finetune-full"], "loss.epochs=8"]
     # the exact-ratio CUT-1 transfer over 1.5 times its frames, the rates annealed over all of them (its
     # validation still rose when the 800,000-frame run's rates ran out): 74.1 % at the end, no gain
-    table["zhao2-cut1-ppo-diffusion-transfer-long"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"],
-                                                       "validation.every_frames=200000"]
+    table["zhao2-cut1-ppo-diffusion-transfer-long"] = [*table["zhao2-cut1-ppo-diffusion-transfer-exact"]]
     # the shipped 2-orientation CUT-1 agent's critic trained on alone, its actor frozen (actor_lr 0),
     # for the search's values: the frozen actor validates alike at both ends and nowhere between (the
     # weighted probe search on either critic did not gain: experiments/README.md, "What was tried")
