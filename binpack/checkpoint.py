@@ -93,10 +93,14 @@ def load_checkpoint(path) -> dict:
     for key in ("actor", "critic"):
         if not payload[key]:
             raise CheckpointError(f"{path}: the checkpoint's {key!r} state dict is empty (no weights)")
-        for name, value in payload[key].items():
-            if isinstance(value, torch.Tensor) and value.is_floating_point() and not torch.isfinite(value).all():
-                raise CheckpointError(f"{path}: the checkpoint's {key} weight {name!r} is not finite (NaN or inf)")
+        _check_finite(payload[key], f"the checkpoint's {key}", path)
     return payload
+
+
+def _check_finite(weights: dict, owner: str, path) -> None:
+    for name, value in weights.items():
+        if isinstance(value, torch.Tensor) and value.is_floating_point() and not torch.isfinite(value).all():
+            raise CheckpointError(f"{path}: {owner} weight {name!r} is not finite (NaN or inf)")
 
 
 def _check_archive(path: Path) -> None:
@@ -219,6 +223,7 @@ def afterstate_from_payload(payload: dict, path="checkpoint"):
                               "fit one with experiments/afterstate_fit.py")
     modules = []
     for member in members:
+        _check_finite(member["weights"], "its afterstate value network's", path)
         try:
             module = AfterstateValue(**member["config"])
             module.load_state_dict(member["weights"])

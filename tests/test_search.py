@@ -228,3 +228,8 @@ def test_a_fitted_afterstate_value_travels_in_its_checkpoint_and_its_absence_is_
     save_torch(tmp_path / "broken.pt", broken)
     with pytest.raises(CheckpointError, match="afterstate value network does not load"):
         policy_from_checkpoint(tmp_path / "broken.pt", env, search={**options, "afterstate": True})
+    poisoned = load_checkpoint(joined)
+    poisoned["afterstate"]["members"][1]["weights"]["value.0.weight"][0, 0] = float("nan")
+    save_torch(tmp_path / "poisoned.pt", poisoned)
+    with pytest.raises(CheckpointError, match="afterstate value network's weight 'value.0.weight' is not finite"):
+        policy_from_checkpoint(tmp_path / "poisoned.pt", env, search={**options, "afterstate": True})
