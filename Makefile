@@ -38,6 +38,7 @@ bench-search: install
 
 bench-profile: install
 	$(PY) benchmarks/profile_training.py --out benchmarks/results/profile.json
+	$(PY) benchmarks/profile_update.py --compile --out benchmarks/results/profile-update.json
 
 clean:
 	rm -rf $(VENV) outputs multirun .pytest_cache .hypothesis

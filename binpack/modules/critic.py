@@ -95,10 +95,14 @@ class QHead(nn.Module):
         else:
             self.score = CandidateScorer(candidate_input_size(width), embedding, hidden, layers=2)
 
-    def forward(self, fmap: torch.Tensor, flat: torch.Tensor, observation: Observation) -> torch.Tensor:
+    def forward(self, fmap: torch.Tensor, flat: torch.Tensor, observation: Observation,
+                inputs: torch.Tensor | None = None) -> torch.Tensor:
+        """``inputs``: the candidates' :func:`candidate_inputs`, when the caller has them."""
         if self.action_mode == "grid":
             return self.local(fmap).flatten(1) + self.global_(flat)
-        return self.score(candidate_inputs(fmap, observation, self.container), flat)
+        if inputs is None:
+            inputs = candidate_inputs(fmap, observation, self.container)
+        return self.score(inputs, flat)
 
 
 class QValueNetwork(_CriticBase):
@@ -167,7 +171,8 @@ class TwinQCritic(_CriticBase):
         observation = self.observe(td)
         if self.shared_encoder:
             fmap, flat = self.encoder(observation.planes)
-            return torch.stack([head(fmap, flat, observation) for head in self.heads], 1)
+            inputs = candidate_inputs(fmap, observation, self.container) if self.action_mode == "candidates" else None
+            return torch.stack([head(fmap, flat, observation, inputs) for head in self.heads], 1)
         return torch.stack([self.q1.q_values(observation), self.q2.q_values(observation)], 1)
 
     def compute(self, td: TensorDictBase) -> dict[str, torch.Tensor]:

@@ -120,8 +120,11 @@ def candidate_inputs(fmap: torch.Tensor, observation: Observation, container: Se
     # the candidates' front-left cells, then their back-right ones (padding candidates, all
     # zeros, read cell 0)
     cells = torch.cat([near, near + (lx * W + ly - (W + 1))], 1).clamp(0, L * W - 1)
-    local = fmap.flatten(2).gather(2, cells.unsqueeze(1).expand(n, channels, 2 * k)).transpose(1, 2)
-    near, far = local.chunk(2, 1)
+    # whole rows of a cell-major copy: a row gather (and its backward, a row scatter) is
+    # cheaper than gathering each channel along the cells
+    rows = fmap.flatten(2).transpose(1, 2).reshape(n * L * W, channels)
+    cells = cells + torch.arange(n, device=cells.device).unsqueeze(1) * (L * W)
+    near, far = rows.index_select(0, cells.view(-1)).view(n, 2 * k, channels).chunk(2, 1)
     features = observation.candidate_features.to(fmap.dtype)
     return torch.cat([near, far, candidates.to(fmap.dtype) / _scale(container, fmap), features], -1)
 
