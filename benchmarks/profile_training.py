@@ -12,6 +12,10 @@ profiles the last one with cProfile (the top entries by own time):
 * ``tuned``: encoder (16, 32), denoiser width 32, shared critic encoder, critic width 64 (the
   ``scale`` config), the candidate features computed once per collected state.
 
+Two more variants are not trained anywhere, only timed: ``narrow critic`` (critic width 32) and
+``batch 512`` (the same replay ratio in half the updates). ``--only`` times the named variants;
+``--no-profile`` times ``tuned`` without cProfile too.
+
     python benchmarks/profile_training.py --out benchmarks/results/profile.json
 """
 
@@ -34,6 +38,8 @@ VARIANTS = {
     "shared critic": ["agent.channels=[16,32,32]", "agent.hidden=64", "agent.critic_hidden=64"],
     "features recomputed": ["collector.candidate_features=false"],
     "tuned": [],
+    "narrow critic": ["agent.critic_hidden=32"],
+    "batch 512": ["optim.batch_size=512"],
 }
 
 
@@ -69,15 +75,18 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "profile.json")
     parser.add_argument("--frames", type=int, default=100000)
+    parser.add_argument("--only", nargs="+", choices=list(VARIANTS), default=list(VARIANTS))
+    parser.add_argument("--no-profile", dest="profile", action="store_false")
     args = parser.parse_args()
     from binpack.io import write_atomic
 
     results = {"machine": platform.platform(), "frames": args.frames, "variants": {}}
-    for name, overrides in VARIANTS.items():
-        results["variants"][name] = run(args.frames, overrides, profile=name == "tuned")
+    for name in args.only:
+        results["variants"][name] = run(args.frames, VARIANTS[name], profile=args.profile and name == "tuned")
         row = results["variants"][name]
         print(f"{name:14s} {row['frames_per_s']:6.0f} frames/s  {row['sampled_per_s']:6.0f} sampled/s", flush=True)
-    print("\n".join(results["variants"]["tuned"]["profile_top"]))
+    if "profile_top" in results["variants"].get("tuned", {}):
+        print("\n".join(results["variants"]["tuned"]["profile_top"]))
     write_atomic(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
 
