@@ -30,6 +30,7 @@ import json
 import logging
 import os
 import platform
+import shutil
 import sys
 import tempfile
 import time
@@ -136,17 +137,30 @@ def exit_on_bad_input(program: str):
 
 
 def write_evaluation(out: Path, summary: dict, records: list[EpisodeRecord], extra: dict | None = None) -> None:
-    """placements.jsonl, table.md and ``extra`` (``{relative path: text}``, e.g. the run's
-    ``.hydra`` record) first, summary.json last (its presence means complete)."""
+    """placements.jsonl, table.md, ``extra`` (``{relative path: text}``, e.g. the run's
+    ``.hydra`` record) and summary.json (its presence means complete) into ``out``.
+
+    Every file is written into a staging folder inside ``out`` first and only then renamed
+    into place, summary.json last: a write that fails (a full disk) leaves ``out`` as it was,
+    and an interruption among the renames leaves no summary.json to describe a mix."""
     out = Path(out)
-    summary_path = out / "summary.json"
-    if summary_path.exists():
-        summary_path.unlink()  # a stale summary must not describe new placements
-    write_atomic(out / "placements.jsonl", "".join(json.dumps(r.to_json()) + "\n" for r in records))
-    write_atomic(out / "table.md", markdown_table(summary))
-    for name, text in (extra or {}).items():
-        write_atomic(out / name, text)
-    write_atomic(summary_path, json.dumps(summary, indent=2) + "\n")
+    files = {"placements.jsonl": "".join(json.dumps(r.to_json()) + "\n" for r in records),
+             "table.md": markdown_table(summary), **(extra or {}),
+             "summary.json": json.dumps(summary, indent=2) + "\n"}
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(dir=out, prefix=".staging-"))
+    try:
+        for name, text in files.items():
+            write_atomic(staging / name, text)
+        (out / "summary.json").unlink(missing_ok=True)
+        for name in files:
+            (out / name).parent.mkdir(parents=True, exist_ok=True)
+            os.replace(staging / name, out / name)
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+        if created and not any(out.iterdir()):
+            out.rmdir()
 
 
 def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
@@ -423,8 +437,6 @@ def _finish_run(run: dict) -> None:
             if text is not None:
                 write_atomic(Path(run["out"]) / log_name, text)
     if SCRATCH_ROOT.resolve() in output_dir.parents:
-        import shutil
-
         shutil.rmtree(output_dir, ignore_errors=True)
 
 

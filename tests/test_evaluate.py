@@ -65,7 +65,38 @@ def test_evaluation_writes_well_formed_files_that_replay(tmp_path):
     assert "| utilisation |" in (tmp_path / "table.md").read_text()
 
 
-def test_interrupted_evaluation_leaves_no_summary(tmp_path, monkeypatch):
+def _contents(folder: Path) -> dict:
+    return {str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def test_a_failed_rewrite_leaves_the_previous_results_byte_for_byte(tmp_path, monkeypatch):
+    import binpack.evaluate as module
+
+    first = [EpisodeRecord(0, [[2, 2, 2]], [[0, 0, 0, 2, 2, 2]], 0.008, 1)]
+    second = [EpisodeRecord(0, [[3, 3, 3]], [[0, 0, 0, 3, 3, 3]], 0.027, 1)] * 2
+    summaries = [{"policy": "dbl", "env": SETTING, **summarize(records, 1.0), "decision_ms_p50": 0.1,
+                  "decision_ms_p99": 0.2, "wall_s": 1.0} for records in (first, second)]
+    write_evaluation(tmp_path / "out", summaries[0], first, extra={".hydra/config.yaml": "a: 1\n"})
+    before = _contents(tmp_path / "out")
+    write_atomic = module.write_atomic
+
+    def disk_full_at_the_table(path, content):
+        if Path(path).name == "table.md":
+            raise OSError(28, "No space left on device")
+        return write_atomic(path, content)
+
+    monkeypatch.setattr(module, "write_atomic", disk_full_at_the_table)
+    with pytest.raises(OSError, match="No space left"):
+        write_evaluation(tmp_path / "out", summaries[1], second, extra={".hydra/config.yaml": "a: 2\n"})
+    assert _contents(tmp_path / "out") == before
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == [".hydra", "placements.jsonl", "summary.json",
+                                                                    "table.md"], "no staging folder left"
+    with pytest.raises(OSError):
+        write_evaluation(tmp_path / "new", summaries[1], second)
+    assert not (tmp_path / "new").exists(), "a folder the failed write made is removed again"
+
+
+def test_an_interruption_among_the_renames_leaves_no_summary(tmp_path, monkeypatch):
     import binpack.evaluate as module
 
     records = [EpisodeRecord(0, [[2, 2, 2]], [[0, 0, 0, 2, 2, 2]], 0.008, 1)]
@@ -73,14 +104,17 @@ def test_interrupted_evaluation_leaves_no_summary(tmp_path, monkeypatch):
                "decision_ms_p50": 0.1, "decision_ms_p99": 0.2, "wall_s": 1.0}
     write_evaluation(tmp_path, summary, records)
     assert (tmp_path / "summary.json").exists()
+    replace = module.os.replace
 
-    def interrupted(source, target):
-        raise KeyboardInterrupt
+    def interrupted_at_the_table(source, target):
+        if Path(target) == tmp_path / "table.md":
+            raise KeyboardInterrupt
+        replace(source, target)
 
-    monkeypatch.setattr(module.os, "replace", interrupted)
+    monkeypatch.setattr(module.os, "replace", interrupted_at_the_table)
     with pytest.raises(KeyboardInterrupt):
         write_evaluation(tmp_path, summary, records)
-    assert not (tmp_path / "summary.json").exists(), "a stale summary must not survive a failed rewrite"
+    assert not (tmp_path / "summary.json").exists(), "a stale summary must not describe a mix"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["placements.jsonl", "table.md"], "no temporary files"
 
 

@@ -3,7 +3,7 @@ and the TorchRL behaviours the env relies on or works around (pinned here)."""
 
 import torch
 from torchrl.envs import EnvBase, ParallelEnv, SerialEnv, TransformedEnv
-from torchrl.envs.transforms import ActionMask
+from torchrl.envs.transforms import ActionMask, Compose, RewardSum, StepCounter
 from torchrl.envs.utils import check_env_specs
 from torchrl.modules import RandomPolicy
 
@@ -64,6 +64,19 @@ def test_pinned_random_policy_clones_the_spec_when_built():
     assert torch.equal(env.action_spec.mask, td["action_mask"])
     assert policy.action_spec is not env.action_spec
     assert not torch.equal(policy.action_spec.mask, td["action_mask"])
+
+
+def test_pinned_transformed_env_samples_from_its_own_copy_of_the_spec():
+    """TorchRL 0.14.1: a TransformedEnv keeps its own copy of the action spec, which the env's
+    ``update_mask`` never reaches, so its rand_action (and rollout without a policy) draws from a
+    stale mask unless the transforms include ActionMask, which refreshes that copy from each
+    step's mask (the README says so). If the first assertion starts failing, TorchRL shares the
+    spec now and that README note can go."""
+    counted = TransformedEnv(make_env(), StepCounter())
+    td = counted.step(counted.rand_action(counted.reset()))["next"]
+    assert not torch.equal(counted.action_spec.mask, td["action_mask"])
+    masked = TransformedEnv(make_env(), Compose(StepCounter(), RewardSum(), ActionMask()))
+    assert feasible_throughout(masked.rollout(40, break_when_any_done=False))
 
 
 def test_pinned_reset_merge_matches_torchrl_s_generic_one():
