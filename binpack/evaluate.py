@@ -325,13 +325,13 @@ def _hydra_main() -> None:
 SCRATCH_ROOT = Path(tempfile.gettempdir()) / "binpack-evaluate"
 
 
-def _check_overrides(args: list[str], config_name: str) -> None:
+def _check_overrides(args: list[str], config_name: str):
     """Compose the config with the command line's overrides, so that an unknown key, a bad
     override or a missing config group fails as one ``ValueError`` before Hydra starts (Hydra
-    itself reports those over several lines, with status 1). Command lines with Hydra flags
-    (``--multirun``, ``--cfg``, ...) are left to Hydra."""
+    itself reports those over several lines, with status 1); returns the composed config.
+    Command lines with Hydra flags (``--multirun``, ``--cfg``, ...) are left to Hydra (None)."""
     if any(arg.startswith("-") for arg in args):
-        return
+        return None
     from hydra import compose, initialize_config_dir
     from hydra.errors import HydraException
     from omegaconf import OmegaConf
@@ -342,6 +342,7 @@ def _check_overrides(args: list[str], config_name: str) -> None:
             cfg = compose(config_name, overrides=list(args))
             OmegaConf.to_container(cfg, resolve=True)
         check_added_keys(cfg, list(args), open_mappings=OPEN_MAPPINGS.get(config_name, ()))
+        return cfg
     except (HydraException, OmegaConfBaseException) as error:
         lines = []
         for part in (error, error.__cause__):

@@ -35,6 +35,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import math
 import signal
 import sys
 import threading
@@ -46,6 +47,7 @@ from omegaconf import OmegaConf
 
 from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
 from binpack.config import RESUME_KEYS, env_kwargs
+from binpack.envs.items import require_finite, require_int
 from binpack.evaluate import exit_on_bad_input
 from binpack.rollout import run_episodes
 from binpack.factory import (
@@ -250,8 +252,57 @@ def clean_run_dir(run_dir: Path, frames: int) -> None:
             csv.write_text("".join(kept))
 
 
+# the run's counts (key: smallest allowed) and rates (key: (lowest, highest, whether the lowest is
+# allowed)), checked by name before anything is built; keys a config lacks (PPO has no n_steps) are skipped
+COUNTS = {"seed": 0, "threads": 1, "collector.envs": 1, "collector.steps": 1, "collector.workers": 1,
+          "collector.total_frames": 0, "collector.init_frames": 0, "optim.batch_size": 1,
+          "optim.actor_start_frames": 0, "replay.size": 1, "loss.n_steps": 1, "loss.epochs": 1,
+          "validation.every_frames": 1, "validation.num_sequences": 1, "checkpoint.every_updates": 1,
+          "final_evaluation.num_sequences": 0, "final_evaluation.latency_decisions": 0}
+RATES = {"optim.replay_ratio": (0.0, math.inf, False), "optim.grad_clip": (0.0, math.inf, False),
+         "optim.actor_lr": (0.0, math.inf, True), "optim.critic_lr": (0.0, math.inf, True),
+         "optim.alpha_lr": (0.0, math.inf, True), "loss.gamma": (0.0, 1.0, True),
+         "checkpoint.every_minutes": (0.0, math.inf, False)}
+
+
+def check_run_options(cfg) -> None:
+    """A ``ValueError`` naming the first count or rate of ``cfg`` out of its range, or a device
+    torch cannot use. Without this, ``optim.replay_ratio=-1`` trains nothing and exits 0, and
+    ``optim.batch_size=0`` or ``device=cuda`` on a machine without one end in tracebacks.
+
+    >>> cfg = OmegaConf.create({"optim": {"batch_size": 0}})
+    >>> check_run_options(cfg)
+    Traceback (most recent call last):
+    ...
+    ValueError: optim.batch_size must be an int >= 1, got 0
+    """
+    for key, minimum in COUNTS.items():
+        value = OmegaConf.select(cfg, key)
+        if value is not None:
+            require_int(key, value, minimum)
+    for key, (low, high, low_allowed) in RATES.items():
+        value = OmegaConf.select(cfg, key)
+        if value is None:
+            continue
+        number = require_finite(key, value)
+        if not (low <= number <= high) or (number == low and not low_allowed):
+            bound = f"in [{low}, {high}]" if high < math.inf else (f">= {low}" if low_allowed else f"> {low}")
+            raise ValueError(f"{key} must be {bound}, got {value}")
+    device = OmegaConf.select(cfg, "device")
+    if device is not None:
+        try:
+            device = torch.device(device)
+        except (RuntimeError, TypeError):
+            raise ValueError(f"device must be a torch device (cpu, cuda, cuda:1, ...), got {device!r}") from None
+        if device.type == "cuda" and not (torch.cuda.is_available()
+                                          and (device.index or 0) < torch.cuda.device_count()):
+            raise ValueError(f"device={device}: torch finds no such CUDA device "
+                             f"({torch.cuda.device_count()} available)")
+
+
 def train(cfg, run_dir: Path) -> dict:
     """Train per ``cfg`` in ``run_dir``; returns the final progress record."""
+    check_run_options(cfg)
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -471,7 +522,9 @@ def main() -> None:
     from binpack.factory import finish_loggers
 
     with exit_on_bad_input("binpack.train"):
-        _check_overrides(sys.argv[1:], "train")
+        composed = _check_overrides(sys.argv[1:], "train")
+        if composed is not None:
+            check_run_options(composed)  # before Hydra makes the run folder
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
     def app(cfg: DictConfig) -> None:

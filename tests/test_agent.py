@@ -163,6 +163,10 @@ def test_a_noise_free_acting_chain_samples_its_actions_from_the_deterministic_lo
     assert not torch.equal(sampled[0]["action"], sampled[1]["action"])
     with pytest.raises(ValueError, match="acting_noise"):
         DiffusionLogits(**GRID, steps=10, acting_noise=-0.5, **SMALL)
+    for option in ({"sample_steps": 0}, {"sample_steps": -3}, {"train_steps": 0}):
+        (name, value), = option.items()
+        with pytest.raises(ValueError, match=f"{name} must be an int >= 1, got {value}"):
+            DiffusionLogits(**GRID, steps=10, **option, **SMALL)
 
 
 @pytest.mark.parametrize("sampler", ["ddpm", "ddim"])

@@ -137,6 +137,10 @@ def test_a_large_actor_weight_reduces_the_search_to_the_actor():
     assert not torch.equal(boxes(backup_only), boxes(greedy))
     with pytest.raises(ValueError, match="actor_weight"):
         CriticLookahead.from_env(env, actor, critic, actor_weight=-1.0)
+    for option in ({"top_k": 0}, {"samples": 0}, {"samples": -1}, {"next_candidates": 0}, {"top_k": 2.5}):
+        (name, value), = option.items()
+        with pytest.raises(ValueError, match=f"{name} must be an int"):
+            CriticLookahead.from_env(env, actor, critic, **option)
 
 
 def test_the_search_leaves_no_inference_tensors_behind():

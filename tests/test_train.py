@@ -207,6 +207,39 @@ def test_unknown_config_key_fails_in_one_line_with_status_2(tmp_path, override, 
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.parametrize("override, message", [
+    ("optim.replay_ratio=-1", "optim.replay_ratio must be > 0.0, got -1"),
+    ("optim.replay_ratio=nan", "optim.replay_ratio must be a finite number, got nan"),
+    ("collector.total_frames=-5", "collector.total_frames must be an int >= 0, got -5"),
+    ("loss.gamma=1.5", "loss.gamma must be in [0.0, 1.0], got 1.5"),
+    ("optim.batch_size=0", "optim.batch_size must be an int >= 1, got 0"),
+    ("collector.steps=0", "collector.steps must be an int >= 1, got 0"),
+    ("collector.workers=0", "collector.workers must be an int >= 1, got 0"),
+    ("replay.size=0", "replay.size must be an int >= 1, got 0"),
+    ("threads=0", "threads must be an int >= 1, got 0"),
+    ("validation.num_sequences=-1", "validation.num_sequences must be an int >= 1, got -1"),
+    ("optim.grad_clip=0", "optim.grad_clip must be > 0.0, got 0"),
+    ("loss=ppo loss.epochs=0", "loss.epochs must be an int >= 1, got 0"),
+    ("device=foo", "device must be a torch device (cpu, cuda, cuda:1, ...), got 'foo'"),
+    ("device=cuda:63", "device=cuda:63: torch finds no such CUDA device"),
+])
+def test_a_count_or_rate_out_of_range_is_refused_by_name(override, message):
+    from hydra import compose, initialize_config_dir
+
+    from binpack.train import check_run_options
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose("train", overrides=[*TINY, *override.split()])
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_run_options(cfg)
+
+
+def test_a_bad_count_exits_2_before_the_run_folder_is_made(tmp_path):
+    result = train(tmp_path / "run", "optim.batch_size=0")
+    assert result.returncode == 2 and "optim.batch_size must be an int >= 1, got 0" in result.stderr, result.stderr
+    assert not (tmp_path / "run").exists()
+
+
 @pytest.mark.slow
 def test_a_multiruns_job_refuses_an_added_key_by_name(tmp_path):
     result = subprocess.run([sys.executable, "-m", "binpack.train", "-m", *TINY, "+env.orientation=1,2",

@@ -48,6 +48,7 @@ from tensordict import TensorDictBase
 from torch import nn
 from torch.nn import functional as F
 
+from binpack.envs.items import require_int
 from binpack.modules.encoder import StateEncoder, candidate_input_size, candidate_inputs
 from binpack.modules.policy import LogitsModule, is_random, start_near_zero
 from binpack.modules.precision import OutputLinear, output_addmm
@@ -235,6 +236,8 @@ class DiffusionLogits(LogitsModule):
             raise ValueError(f"unknown prediction {prediction!r}; expected one of {PREDICTIONS}")
         if best_of < 1:
             raise ValueError(f"best_of must be >= 1, got {best_of}")
+        for name, value in (("sample_steps", sample_steps), ("train_steps", train_steps)):
+            require_int(name, value, minimum=1)  # more than steps is fine: the DDIM sub-sequence stops at all T
         if not acting_noise >= 0:
             raise ValueError(f"acting_noise must be >= 0, got {acting_noise}")
         if record_noise and best_of > 1:

@@ -41,6 +41,7 @@ from torch import nn
 from binpack.batched import PackingModule
 from binpack.envs.candidates import rank_candidates
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes, place_boxes
+from binpack.envs.items import require_int
 from binpack.heuristics.base import item_types_of, probe_items
 from binpack.modules.policy import logits_module_of
 
@@ -101,6 +102,9 @@ class CriticLookahead(PackingModule):
         super().__init__()
         if not actor_weight >= 0:
             raise ValueError(f"actor_weight must be >= 0, got {actor_weight!r}")
+        for name, value in (("top_k", top_k), ("samples", samples), ("next_candidates", next_candidates)):
+            if value is not None:
+                require_int(name, value, minimum=1)
         self.logits = logits_module_of(actor)
         if self.logits.action_mode != "candidates":
             raise ValueError("CriticLookahead needs candidates actions")
