@@ -65,7 +65,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from binpack.io import write_atomic
-from binpack.placements import PlacementsFileError, read_placements, validate_placements
+from binpack.placements import PlacementsFileError, as_container, read_placements, validate_placements
 
 __all__ = [
     "PhysicsConfig",
@@ -663,11 +663,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = ap.parse_args(argv)
     if (args.render_index is None) != (args.render_out is None):
         ap.error("--render-index and --render-out must be given together")
-    container = tuple(args.container)
-    if any(c <= 0 for c in container):
-        ap.error(f"--container must be positive, got {list(container)}")
     try:
-        records = read_placements(args.placements, container, check_items=True, check_overlap=True)
+        container = as_container(args.container)
+    except ValueError:
+        ap.error(f"--container must be three positive integers, got {args.container}")
+    for option, value, zero_ok in (
+        ("--workers", args.workers, False), ("--seed", args.seed, True), ("--scale", args.scale, False),
+        ("--friction", args.friction, True), ("--timestep", args.timestep, False),
+        ("--disp-tol", args.disp_tol, False), ("--tilt-tol", args.tilt_tol, False),
+    ):
+        if value is not None and not (math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
+            ap.error(f"{option} must be a finite number {'>= 0' if zero_ok else '> 0'}, got {value}")
+    for option, value in (("--out", args.out), ("--render-out", args.render_out)):
+        if value is not None and Path(value).is_dir():
+            ap.error(f"{option} {value} is a directory, not a file")
+    try:
+        records = read_placements(args.placements, container)
     except (PlacementsFileError, FileNotFoundError) as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
     if not records:

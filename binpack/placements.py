@@ -9,16 +9,18 @@ one JSON object per line::
     {"index": 0, "items": [[l, w, h], ...], "placements": [[x, y, z, lx, ly, lz], ...],
      "utilization": 0.71, "num_items": 21}
 
-``index`` (default: the record number) and ``items`` (the sequence played: box ``k`` is item
-``k`` turned, and items after the last box were left unplaced) are optional, and so is
-``masses`` (kg per box; read by :mod:`binpack.physics`). Blank lines are skipped; other keys
-are ignored. ``summary.json`` beside the file names the container (``{"env": {"container":
-...}}``; :func:`load_container`).
+``index`` (default: the record number; no two records may share one) and ``items`` (the
+sequence played: box ``k`` is item ``k`` turned, and items after the last box were left
+unplaced) are optional, and so is ``masses`` (kg per box; read by :mod:`binpack.physics`).
+Blank lines are skipped; other keys are ignored. ``summary.json`` beside the file names the
+container (``{"env": {"container": ...}}``; :func:`load_container`).
 
 * :func:`validate_placements` -- the check of one packing (ints, positive sizes, inside the
   container; optionally item rotations and overlaps);
-* :func:`read_placements` -- every record of a file, validated;
-* :func:`load_placements` -- one record by its index (the file is read up to it);
+* :func:`read_placements` -- every record of a file, validated, item rotations and overlaps
+  included;
+* :func:`load_placements` -- one record by its index, validated the same way (the other
+  records' indices are read too, so that a duplicate index is refused);
 * :class:`PlacementsFileError` -- a malformed file, naming the file and line.
 
 Example:
@@ -28,7 +30,7 @@ Example:
     ...                                 "placements": [[0, 0, 0, 3, 2, 4]]}) + "\\n")
     >>> load_placements(path, 3, container=(10, 10, 10))
     ([[2, 3, 4], [5, 5, 5]], [[0, 0, 0, 3, 2, 4]])
-    >>> [record["index"] for record in read_placements(path, (10, 10, 10), check_items=True)]
+    >>> [record["index"] for record in read_placements(path, (10, 10, 10))]
     [3]
     >>> validate_placements([[8, 0, 0, 3, 1, 1]], (10, 10, 10))
     Traceback (most recent call last):
@@ -66,8 +68,8 @@ class PlacementsFileError(ValueError):
 
 
 def as_int(value: Any, what: str) -> int:
-    """``value`` as an int: ints and integer-valued floats (``2.0``), not bools or ``2.5``."""
-    if isinstance(value, bool):
+    """``value`` as an int: ints and integer-valued floats (``2.0``), not bools, strings or ``2.5``."""
+    if isinstance(value, (bool, np.bool_, str, bytes)):  # float() would read True, "2" and b"2"
         raise ValueError(f"{what}: expected an integer, got {value!r}")
     try:
         number = float(value)
@@ -173,12 +175,11 @@ def _masses(masses: Any, count: int) -> list[float]:
 def _records(
     path: str | os.PathLike,
     container: Sequence[int] | None,
-    check_items: bool,
-    check_overlap: bool,
     stop_at: int | None = None,
 ) -> Iterator[dict[str, Any]]:
-    """The records of a placements file in file order, each validated; with ``stop_at`` only the
-    index of the records before the one with that index is read."""
+    """The records of a placements file in file order, each validated (item rotations and
+    overlaps included); with ``stop_at`` only the
+    index of the records other than the one with that index is read. A duplicate index is refused."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"placements file not found: {path}")
@@ -186,6 +187,7 @@ def _records(
         raise PlacementsFileError(f"placements path is not a file: {path}")
     cont = as_container(container) if container is not None else None
     count = 0
+    lines: dict[int, int] = {}  # index -> the line that has it
     with path.open("r", encoding="utf-8") as stream:
         for lineno, line in enumerate(stream, start=1):
             if not line.strip():
@@ -201,6 +203,9 @@ def _records(
                 index = as_int(record.get("index", count), "index")
             except ValueError as error:
                 raise PlacementsFileError(f"{where}: {error}") from None
+            if index in lines:
+                raise PlacementsFileError(f"{where}: duplicate index {index} (line {lines[index]} has it too)")
+            lines[index] = lineno
             count += 1
             if stop_at is not None and index != stop_at:
                 yield {"index": index}
@@ -209,8 +214,7 @@ def _records(
                 raise PlacementsFileError(f"{where}: missing key 'placements' (index {index})")
             try:
                 items = _items(record["items"]) if record.get("items") is not None else None
-                boxes = validate_placements(record["placements"], cont, items if check_items else None,
-                                            check_overlap=check_overlap)
+                boxes = validate_placements(record["placements"], cont, items, check_overlap=True)
                 masses = _masses(record["masses"], len(boxes)) if record.get("masses") is not None else None
             except (ValueError, TypeError) as error:
                 raise PlacementsFileError(f"{where}: {error} (index {index})") from None
@@ -221,31 +225,28 @@ def _records(
 def read_placements(
     path: str | os.PathLike,
     container: Sequence[int] | None = None,
-    *,
-    check_items: bool = False,
-    check_overlap: bool = False,
 ) -> list[dict[str, Any]]:
     """Every record of a placements file, validated (:func:`validate_placements`, inside
-    ``container`` when given; ``check_items`` and ``check_overlap`` add those checks).
+    ``container`` when given, with item rotations and overlaps).
 
     Each record is ``{"index", "items" (None when absent), "placements", "masses" (None when
     absent), "line"}`` with int lists. Raises ``FileNotFoundError`` for a missing file and
     :class:`PlacementsFileError` naming the file, line and index of the first problem."""
-    return list(_records(path, container, check_items, check_overlap))
+    return list(_records(path, container))
 
 
 def load_placements(
     path: str | os.PathLike, index: int, container: Sequence[int] | None = None
 ) -> tuple[list[list[int]], list[list[int]]]:
     """``(items, placements)`` of the record with ``index`` (``items`` is ``[]`` when absent),
-    validated (inside ``container`` when given). Lines after it are not read. Raises
-    ``FileNotFoundError`` for a missing file and :class:`PlacementsFileError` for a malformed
-    line before it or a missing index."""
-    seen: list[int] = []
-    for record in _records(path, container, False, False, stop_at=index):
-        if record["index"] == index and "placements" in record:
+    validated like :func:`read_placements` (inside ``container`` when given); of the other
+    records only the index is read. Raises ``FileNotFoundError`` for a missing file and
+    :class:`PlacementsFileError` for a malformed record, a duplicate index or a missing index."""
+    records = list(_records(path, container, stop_at=index))
+    for record in records:
+        if record["index"] == index:
             return record["items"] or [], record["placements"]
-        seen.append(record["index"])
+    seen = [record["index"] for record in records]
     available = f"{len(seen)} records, indices {min(seen)}..{max(seen)}" if seen else "no records"
     raise PlacementsFileError(f"{path}: index {index} not found ({available})")
 

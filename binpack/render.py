@@ -23,6 +23,8 @@ CLI::
     python -m binpack.render placements.jsonl --index 0 --out packing.png \
         [--container L W H] [--steps steps.png] [--html packing.html]
 
+A bad file or option ends in a one-line error and exit status 2, as in :mod:`binpack.physics`.
+
 Only the matplotlib object-oriented API is used (``Figure`` + ``FigureCanvasAgg``),
 so importing this module never changes the global pyplot backend and needs no screen.
 
@@ -1054,10 +1056,10 @@ def main(argv: Sequence[str] | None = None) -> int:
                                         title=title))
         if args.html:
             written.append(render_html(container, boxes, args.html, title=title))
-    except (OSError, ValueError, TypeError) as e:
+    except (OSError, ValueError) as e:  # bad files and options; anything else is a bug
         msg = str(e).splitlines()[0] if str(e) else type(e).__name__
         print(f"binpack.render: error: {msg}", file=sys.stderr)
-        return 1
+        return 2
     for w in written:
         print(w)
     return 0

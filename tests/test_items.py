@@ -123,6 +123,9 @@ def test_weights_column_is_read(tmp_path):
         ("[[[2, 0, 2]]]", "positive integers"),
         ("[[[2, 2.5, 2]]]", "positive integers"),
         ('[[["a", 2, 2]]]', "not a list of numeric items"),
+        ("[[[true, 3, 3]]]", r"sequence 0 item 0 is \[True, 3, 3\]; sides and weights must be numbers, not booleans"),
+        ("[[[2, 2, 2, 1.5], [3, 3, 3, true]]]", r"item 1 is \[3, 3, 3, True\]; .* not booleans"),
+        ("[[[true, true, true]]]", r"not a list of numeric items \(items of type bool\)"),
         ("[[]]", "must be a non-empty list"),
         ("not json", "cannot read"),
     ],
@@ -139,6 +142,33 @@ def test_a_file_named_npz_that_is_no_npz_archive_says_so(tmp_path, content):
     path = tmp_path / "bad.npz"
     path.write_bytes(content)
     with pytest.raises(SequenceFileError, match=r"bad.npz: not an NPZ archive \(a zip of .npy arrays"):
+        load_sequences(path)
+
+
+@pytest.mark.parametrize(
+    "arrays, message",
+    [
+        ({"weights": np.ones((2, 3, 1))},
+         r"NPZ 'weights' must be numbers of shape \(S, max_len\) = \(2, 3\) like 'items', got float64 of shape \(2, 3, 1\)"),
+        ({"weights": np.ones((2, 2))}, r"'weights' .* got float64 of shape \(2, 2\)"),
+        ({"weights": np.ones((2, 3), bool)}, r"'weights' .* got bool of shape \(2, 3\)"),
+        ({"lengths": np.array([1.5, 2.0])}, "NPZ 'lengths' must be integers, got float64"),
+        ({"lengths": np.array([True, True])}, "NPZ 'lengths' must be integers, got bool"),
+        ({"items": np.ones((2, 3, 3), bool)}, r"items of type bool"),
+    ],
+)
+def test_malformed_npz_arrays_are_named(tmp_path, arrays, message):
+    path = tmp_path / "bad.npz"
+    np.savez(path, **{"items": np.full((2, 3, 3), 2), "lengths": np.array([3, 2]), **arrays})
+    with pytest.raises(SequenceFileError, match=message):
+        load_sequences(path)
+
+
+@pytest.mark.parametrize("suffix", [".pt", ".json", ".npz"])
+def test_a_directory_is_not_a_sequence_file(tmp_path, suffix):
+    path = tmp_path / f"x{suffix}"
+    path.mkdir()
+    with pytest.raises(SequenceFileError, match=f"x\\{suffix}: sequence path is not a file"):
         load_sequences(path)
 
 

@@ -268,6 +268,38 @@ def test_cli_bad_input_fails_clearly(tmp_path, capsys, content, message):
     assert message in err and "error" in err
 
 
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--timestep", "0"], "--timestep must be a finite number > 0, got 0.0"),
+        (["--timestep", "nan"], "--timestep must be a finite number > 0, got nan"),
+        (["--scale", "0"], "--scale must be a finite number > 0"),
+        (["--scale", "inf"], "--scale must be a finite number > 0"),
+        (["--disp-tol", "-0.1"], "--disp-tol must be a finite number > 0"),
+        (["--tilt-tol", "-5"], "--tilt-tol must be a finite number > 0"),
+        (["--friction", "-0.5"], "--friction must be a finite number >= 0"),
+        (["--workers", "0"], "--workers must be a finite number > 0"),
+        (["--seed", "-1"], "--seed must be a finite number >= 0"),
+        (["--container", "10.5", "10", "10"], "--container must be three positive integers"),
+        (["--container", "nan", "10", "10"], "--container must be three positive integers"),
+        (["--out", "folder"], "--out {folder} is a directory"),
+        (["--render-index", "0", "--render-out", "folder"], "--render-out {folder} is a directory"),
+    ],
+)
+def test_cli_bad_options_are_refused_up_front(tmp_path, capsys, args, message):
+    src = _write_jsonl(tmp_path / "p.jsonl", [TOWER])
+    folder = tmp_path / "folder"
+    folder.mkdir()
+    argv = [str(src), "--container", "10", "10", "10", "--workers", "1"]
+    argv += [str(folder) if a == "folder" else a for a in args]
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    out, err = capsys.readouterr()
+    assert err.splitlines()[-1].startswith(f"python -m binpack.physics: error: {message.format(folder=folder)}")
+    assert out == ""  # nothing simulated
+
+
 def test_load_and_render_helpers(tmp_path):
     src = _write_jsonl(tmp_path / "p.jsonl", [OVERHANG])
     recs = load_placements_jsonl(src, C)

@@ -80,6 +80,8 @@ def test_validate_placements():
         R.validate_placements([[0, 0, 0, 0, 2, 3]])
     with pytest.raises(ValueError, match="integer"):
         R.validate_placements([[0, 0, 0.5, 1, 2, 3]])
+    with pytest.raises(ValueError, match=r"box 0: expected an integer, got '0'"):
+        R.validate_placements([["0", 0, 0, 1, 2, 3]])
     with pytest.raises(ValueError, match="outside the container"):
         R.validate_placements([[8, 0, 0, 3, 1, 1]], CONTAINER)
 
@@ -324,7 +326,7 @@ def _write_jsonl(path: Path, records, extra_lines=()):
 def _records():
     return [
         {"index": 0, "items": [[6, 4, 3], [4, 4, 5]], "placements": TWO},
-        {"index": 1, "items": [[5, 5, 3]] * 8, "placements": EIGHT},
+        {"index": 1, "items": [b[3:] for b in EIGHT], "placements": EIGHT},
     ]
 
 
@@ -420,23 +422,52 @@ def test_cli_in_process(tmp_path, capsys):
         (["placements.jsonl", "--index", "1", "--container", "10", "10", "6", "--out", "o.png"],
          "outside the container"),
         (["placements.jsonl", "--out", "o.gif"], "unsupported suffix"),
+        (["placements.jsonl", "--out", "folder.png"], "Is a directory"),
+        (["placements.jsonl", "--container", "0", "10", "10", "--out", "o.png"], "container sizes must be positive"),
     ],
 )
 def test_cli_errors(tmp_path, capsys, args, message):
     _write_jsonl(tmp_path / "placements.jsonl", _records())
     _write_jsonl(tmp_path / "bad.jsonl", _records()[:1], extra_lines=['{"index": 1,'])
+    (tmp_path / "folder.png").mkdir()
     argv = [str(tmp_path / a) if a.endswith((".jsonl", ".png", ".gif")) else a for a in args]
-    assert R.main(argv) == 1
+    assert R.main(argv) == 2  # a user error, as in binpack.physics, evaluate and train
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("binpack.render: error:")
     assert message in err
     assert not (tmp_path / "o.png").exists()
 
 
+@pytest.mark.parametrize(
+    "lines, message",
+    [
+        ([{"index": 0, "items": [[2, 2, 2], [3, 3, 3]], "placements": [[0, 0, 0, 2, 2, 2], [1, 0, 0, 3, 3, 3]]}],
+         ":1: box 0 [0, 0, 0, 2, 2, 2] and box 1 [1, 0, 0, 3, 3, 3] overlap (index 0)"),
+        ([{"index": 0, "items": [[2, 2, 2], [3, 3, 4]], "placements": [[0, 0, 0, 2, 2, 2], [2, 0, 0, 3, 3, 3]]}],
+         ":1: box 1 has oriented size [3, 3, 3], not a rotation of item [3, 3, 4] (index 0)"),
+        ([{"index": "0", "placements": [[0, 0, 0, 2, 2, 2]]}], ":1: index: expected an integer, got '0'"),
+        ([{"index": 0, "placements": [[0, 0, 0, 2, 2, 2]]}, {"index": 1, "placements": []},
+          {"index": 0, "placements": [[0, 0, 0, 2, 2, 2]]}], ":3: duplicate index 0 (line 1 has it too)"),
+    ],
+)
+def test_cli_and_physics_refuse_a_bad_record_alike(tmp_path, capsys, lines, message):
+    """One validation (binpack.placements) behind both CLIs: the same refusal, exit status 2."""
+    from binpack import physics
+
+    path = _write_jsonl(tmp_path / "p.jsonl", lines)
+    assert R.main([str(path), "--out", str(tmp_path / "o.png")]) == 2
+    assert capsys.readouterr().err == f"binpack.render: error: {path}{message}\n"
+    assert not (tmp_path / "o.png").exists()
+    with pytest.raises(SystemExit) as exc:
+        physics.main([str(path), "--container", "10", "10", "10", "--workers", "1"])
+    assert exc.value.code == 2
+    assert capsys.readouterr().err == f"{physics._build_parser().prog}: error: {path}{message}\n"
+
+
 def test_cli_container_from_summary(tmp_path, capsys):
     path = _write_jsonl(tmp_path / "placements.jsonl", _records())
     (tmp_path / "summary.json").write_text(json.dumps({"env": {"container": [10, 10, 6]}}))
-    assert R.main([str(path), "--index", "1", "--out", str(tmp_path / "o.png")]) == 1
+    assert R.main([str(path), "--index", "1", "--out", str(tmp_path / "o.png")]) == 2
     assert "outside the container [10, 10, 6]" in capsys.readouterr().err
     # an explicit --container wins over summary.json
     assert R.main([str(path), "--index", "1", "--container", "10", "10", "10",
@@ -468,5 +499,5 @@ def test_cli_subprocess(tmp_path):
     assert res.stderr.strip().splitlines() == [
         "rc 0",
         f"binpack.render: error: {path}: index 5 not found (2 records, indices 0..1)",
-        "rc 1",
+        "rc 2",
     ]

@@ -234,7 +234,7 @@ def test_harness_placements_read_back_with_the_physics_checks(tmp_path):
     path = tmp_path / "placements.jsonl"
     container = load_container(path)
     assert container == (10, 10, 10)
-    read = read_placements(path, container, check_items=True, check_overlap=True)
+    read = read_placements(path, container)
     assert [r["placements"] for r in read] == [r.placements for r in records]
     assert load_placements(path, 2, container) == (records[2].items, records[2].placements)
 

@@ -6,8 +6,10 @@ importing binpack first, name the module in the id: ``gymnasium.make("binpack.en
 (gymnasium imports ``binpack.envs``, which registers). That is gymnasium 1.x's mechanism: 1.0
 removed the ``gymnasium.envs`` entry-point plugins of 0.26-0.29, so a ``[project.entry-points]``
 registration would never run (gymnasium >= 1.0 is a dependency). The
-observation is a ``Dict`` of numpy arrays holding ``action_mask`` (int8, 1 = feasible);
-``info`` carries ``utilization``, ``num_items``, ``placement`` and ``sequence_index``.
+observation is a ``Dict`` of numpy arrays holding ``action_mask`` (int8, 1 = feasible) and, when
+the items have weights, ``item_weight`` (what ``load_order`` feasibility depends on); ``info``
+carries ``utilization``, ``num_items``, ``placement`` and ``sequence_index``. An action is an
+int, a numpy integer or a 0-d integer array (what ``action_space.sample()`` returns).
 
 Example:
     >>> import gymnasium as gym
@@ -56,6 +58,9 @@ class PackingGymEnv(gym.Env):
         }
         if self.env.action_mode == "candidates":
             observation["candidates"] = spaces.Box(0, side, (self.env.num_candidates, 6), dtype=np.int64)
+        if self.env.source.weighted:
+            # 0 past the sequence's end; a weight is at most float32's largest (validate_sequences)
+            observation["item_weight"] = spaces.Box(0.0, np.finfo(np.float32).max, (la,), dtype=np.float32)
         self.observation_space = spaces.Dict(observation)
         self.action_space = spaces.Discrete(self.env.num_actions)
         self._td = None
@@ -81,7 +86,12 @@ class PackingGymEnv(gym.Env):
     def step(self, action):
         if self._td is None:
             raise RuntimeError("call reset() before step()")
-        if not self.action_space.contains(int(action)):
+        integer = isinstance(action, (int, np.integer)) or (
+            isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer)
+        )
+        if not integer or isinstance(action, bool):  # int() would read 1.9, True and "3"
+            raise TypeError(f"action must be an int, a numpy integer or a 0-d integer array, got {action!r}")
+        if not 0 <= int(action) < self.action_space.n:
             raise ValueError(f"action {action!r} is outside Discrete({self.action_space.n})")
         self._td.set("action", torch.tensor([int(action)]))
         result = self.env.step(self._td)["next"]

@@ -54,8 +54,10 @@ def read_sequence_file(path: str | Path) -> tuple[list[list[list[float]]], tuple
     container = None
     if path.suffix not in SUFFIXES:
         raise SequenceFileError(f"{path}: unknown sequence file suffix {path.suffix!r}; expected one of {SUFFIXES}")
-    if not path.is_file():
+    if not path.exists():
         raise SequenceFileError(f"{path}: sequence file not found")
+    if not path.is_file():
+        raise SequenceFileError(f"{path}: sequence path is not a file")
     try:
         if path.suffix == ".pt":
             data = torch.load(path, map_location="cpu", weights_only=True)
@@ -116,8 +118,15 @@ def _unpad(items: np.ndarray, lengths: np.ndarray, weights: np.ndarray | None, p
         raise SequenceFileError(
             f"{path}: NPZ 'items' must be (S, max_len, 3) and 'lengths' (S,), got {items.shape} and {lengths.shape}"
         )
+    if lengths.dtype.kind not in "iu":
+        raise SequenceFileError(f"{path}: NPZ 'lengths' must be integers, got {lengths.dtype}")
     if (lengths < 1).any() or (lengths > items.shape[1]).any():
         raise SequenceFileError(f"{path}: NPZ 'lengths' must lie in [1, {items.shape[1]}]")
+    if weights is not None and (weights.shape != items.shape[:2] or weights.dtype.kind not in "iuf"):
+        raise SequenceFileError(
+            f"{path}: NPZ 'weights' must be numbers of shape (S, max_len) = {items.shape[:2]} like 'items', "
+            f"got {weights.dtype} of shape {weights.shape}"
+        )
     sequences = []
     for s, length in enumerate(lengths.tolist()):
         rows = items[s, :length].tolist()
@@ -159,6 +168,16 @@ def save_sequences(
         write_atomic(path, write_npz)
 
 
+def _bool_item(sequence) -> int | None:
+    """The first item of a list sequence that holds a bool (numpy reads ``[True, 3, 3]`` as
+    ``[1, 3, 3]``), or None."""
+    if isinstance(sequence, (list, tuple)):
+        for j, item in enumerate(sequence):
+            if isinstance(item, (list, tuple)) and any(isinstance(v, (bool, np.bool_)) for v in item):
+                return j
+    return None
+
+
 def validate_sequences(sequences, name: str = "sequences"):
     """Check a list of sequences of [l, w, h] (or [l, w, h, weight]); return padded tensors.
 
@@ -173,7 +192,7 @@ def validate_sequences(sequences, name: str = "sequences"):
     for s, sequence in enumerate(sequences):
         try:
             raw = np.asarray(sequence)
-            if raw.dtype.kind not in "biuf":  # strings ("2" would convert), objects
+            if raw.dtype.kind not in "iuf":  # bools, strings ("2" would convert), objects
                 raise TypeError(f"items of type {raw.dtype}")
             array = raw.astype(np.float64)
         except (TypeError, ValueError, OverflowError) as error:
@@ -182,6 +201,12 @@ def validate_sequences(sequences, name: str = "sequences"):
             raise ValueError(
                 f"{name}: sequence {s} must be a non-empty list of [l, w, h] or [l, w, h, weight] items, "
                 f"got an array of shape {array.shape}"
+            )
+        flagged = _bool_item(sequence)
+        if flagged is not None:
+            raise ValueError(
+                f"{name}: sequence {s} item {flagged} is {list(sequence[flagged])}; sides and weights must be "
+                "numbers, not booleans"
             )
         if width is None:
             width = array.shape[1]
