@@ -31,6 +31,7 @@ import logging
 import os
 import platform
 import shutil
+import signal
 import sys
 import tempfile
 import time
@@ -277,6 +278,7 @@ def _hydra_main() -> None:
     with exit_on_bad_input("binpack.evaluate"):
         _check_overrides(sys.argv[1:], "evaluate")
     run: dict = {}  # what the task records for the end of the run (below)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="evaluate", version_base="1.3")
     def main(cfg: DictConfig) -> None:
@@ -318,6 +320,10 @@ def _hydra_main() -> None:
         main()
     finally:
         _finish_run(run)
+
+
+def _exit_on_sigterm(signum, frame) -> None:
+    raise SystemExit(128 + signum)  # unwinds through the finally blocks: no scratch folder or staging left
 
 
 # Hydra's run dir of ``binpack.evaluate`` (conf/evaluate.yaml) is a scratch folder here; eval.out

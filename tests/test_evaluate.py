@@ -1,8 +1,11 @@
 """The evaluation harness: every sequence once, well-formed files that replay, clear errors."""
 
 import json
+import os
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -186,3 +189,21 @@ def test_cli_physics_switch_adds_the_stability_check(tmp_path, switch):
     assert result.returncode == 0, result.stderr[-2000:]
     physics = json.loads((tmp_path / "out" / "summary.json").read_text())["physics"]
     assert physics["n_packings"] == 2 and 0.0 <= physics["stable_fraction"] <= 1.0
+
+
+def test_a_terminated_evaluation_leaves_neither_results_nor_its_scratch_folder(tmp_path):
+    env = {**os.environ, "TMPDIR": str(tmp_path / "tmp")}
+    (tmp_path / "tmp").mkdir()
+    process = subprocess.Popen([sys.executable, "-m", "binpack.evaluate", "policy=best_fit", "env=cut1",
+                                "eval.num_sequences=2000", "eval.progress=false", f"eval.out={tmp_path / 'out'}"],
+                               cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    scratch = tmp_path / "tmp" / "binpack-evaluate"
+    deadline = time.monotonic() + 120
+    while not (scratch.exists() and any(scratch.rglob("evaluate.log"))) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert process.poll() is None, "the evaluation ended before it could be terminated"
+    process.terminate()
+    assert process.wait(timeout=120) == 128 + signal.SIGTERM
+    assert not (tmp_path / "out").exists()
+    assert not any(scratch.iterdir()), "the scratch run folder is removed"
+
