@@ -96,6 +96,23 @@ def _import_mujoco():
 
 
 # --------------------------------------------------------------------------- config
+# PhysicsConfig's numbers: finite, and positive (">") or not negative (">="); disp_tol may be None
+NUMBER_FIELDS = {
+    "scale": ">", "timestep": ">", "gravity": ">=", "density": ">", "friction": ">=", "torsional_friction": ">=",
+    "rolling_friction": ">=", "impratio": ">", "solver_iterations": ">", "solver_tolerance": ">", "margin": ">=",
+    "wall_height_factor": ">", "wall_thickness": ">", "settle_velocity": ">", "sleep_velocity": ">",
+    "settle_time": ">=", "check_every": ">", "max_settle_time": ">", "disp_tol": ">", "disp_tol_frac": ">",
+    "tilt_tol": ">", "noise_velocity": ">=",
+}
+
+
+def check_number(label: str, value, sign: str) -> None:
+    """``ValueError`` naming ``label`` unless ``value`` is a finite number ``sign`` 0."""
+    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
+    if not (number and math.isfinite(value) and (value > 0 if sign == ">" else value >= 0)):
+        raise ValueError(f"{label} must be a finite number {sign} 0, got {value}")
+
+
 @dataclass(frozen=True)
 class PhysicsConfig:
     """Simulation and verdict settings (lengths in grid units unless noted).
@@ -133,6 +150,11 @@ class PhysicsConfig:
     tilt_tol: float = 5.0  # degrees (full rotation angle)
     # optional seeded perturbation: random initial velocity of each box when placed
     noise_velocity: float = 0.0  # std, grid units / s (0: no perturbation)
+
+    def __post_init__(self) -> None:
+        for name, sign in NUMBER_FIELDS.items():
+            if getattr(self, name) is not None:
+                check_number(name, getattr(self, name), sign)
 
     def displacement_tolerance(self, container: Sequence[float]) -> float:
         if self.disp_tol is not None:
@@ -637,6 +659,10 @@ def render_packing(
 
 
 # --------------------------------------------------------------------------- CLI
+# the PhysicsConfig fields the CLI sets (--disp-tol for disp_tol, ...)
+CONFIG_OPTIONS = ("scale", "friction", "timestep", "disp_tol", "tilt_tol")
+
+
 def _build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m binpack.physics",
@@ -667,13 +693,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         container = as_container(args.container)
     except ValueError:
         ap.error(f"--container must be three positive integers, got {args.container}")
-    for option, value, zero_ok in (
-        ("--workers", args.workers, False), ("--seed", args.seed, True), ("--scale", args.scale, False),
-        ("--friction", args.friction, True), ("--timestep", args.timestep, False),
-        ("--disp-tol", args.disp_tol, False), ("--tilt-tol", args.tilt_tol, False),
-    ):
-        if value is not None and not (math.isfinite(value) and (value >= 0 if zero_ok else value > 0)):
-            ap.error(f"{option} must be a finite number {'>= 0' if zero_ok else '> 0'}, got {value}")
+    options = {"workers": ">", "seed": ">=", **{name: NUMBER_FIELDS[name] for name in CONFIG_OPTIONS}}
+    for name, sign in options.items():
+        value = getattr(args, name)
+        if value is not None:
+            try:
+                check_number("--" + name.replace("_", "-"), value, sign)
+            except ValueError as error:
+                ap.error(str(error))
     for option, value in (("--out", args.out), ("--render-out", args.render_out)):
         if value is not None and Path(value).is_dir():
             ap.error(f"{option} {value} is a directory, not a file")
@@ -687,8 +714,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _import_mujoco()
     except ImportError as exc:
         ap.exit(2, f"{ap.prog}: error: {exc}\n")
-    cfg = PhysicsConfig(scale=args.scale, friction=args.friction, timestep=args.timestep,
-                        disp_tol=args.disp_tol, tilt_tol=args.tilt_tol)
+    cfg = PhysicsConfig(**{name: getattr(args, name) for name in CONFIG_OPTIONS})
     if args.render_index is not None and args.render_index not in {r["index"] for r in records}:
         ap.exit(2, f"{ap.prog}: error: --render-index {args.render_index} is not an index in {args.placements}\n")
     masses = [r["masses"] for r in records]

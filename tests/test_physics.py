@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -298,6 +299,21 @@ def test_cli_bad_options_are_refused_up_front(tmp_path, capsys, args, message):
     out, err = capsys.readouterr()
     assert err.splitlines()[-1].startswith(f"python -m binpack.physics: error: {message.format(folder=folder)}")
     assert out == ""  # nothing simulated
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("timestep", 0.0, "timestep must be a finite number > 0, got 0.0"),
+    ("scale", float("nan"), "scale must be a finite number > 0, got nan"),
+    ("friction", -0.5, "friction must be a finite number >= 0, got -0.5"),
+    ("check_every", 0, "check_every must be a finite number > 0, got 0"),
+    ("disp_tol", True, "disp_tol must be a finite number > 0, got True"),
+])
+def test_a_physics_config_out_of_range_is_refused_by_field(field, value, message):
+    """The library's own check (the CLI's options go through the same one): simulate_packing
+    with PhysicsConfig(timestep=0) used to divide by zero."""
+    with pytest.raises(ValueError, match=re.escape(message)):
+        PhysicsConfig(**{field: value})
+    PhysicsConfig(disp_tol=None, gravity=0.0, noise_velocity=0.0)
 
 
 def test_load_and_render_helpers(tmp_path):
