@@ -57,6 +57,28 @@ def write_atomic(path: str | os.PathLike, content: Content) -> Path:
     return path
 
 
+def check_output_file(path: str | os.PathLike, label: str, inputs=()) -> Path:
+    """``path`` as a file a CLI may write, checked before any work: a ``ValueError`` naming
+    ``label`` when it is a folder, lies under a file, or is one of the ``inputs`` it reads.
+
+    >>> check_output_file("summary.json", "--out")
+    PosixPath('summary.json')
+    >>> check_output_file(".", "--out")
+    Traceback (most recent call last):
+    ...
+    ValueError: --out . is a directory, not a file
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{label} {path} is a directory, not a file")
+    blocking = next((parent for parent in path.parents if parent.exists() and not parent.is_dir()), None)
+    if blocking is not None:
+        raise ValueError(f"{label} {path}: {blocking} is a file, not a folder")
+    if path.exists() and any(path.resolve() == Path(source).resolve() for source in inputs):
+        raise ValueError(f"{label} {path} is an input of this command; it would be overwritten")
+    return path
+
+
 def save_torch(path: str | os.PathLike, obj) -> Path:
     """``torch.save(obj)`` to ``path`` atomically, written through an open file: the zip's folder
     is then named ``archive``, not after the temporary file, so the same object always makes the

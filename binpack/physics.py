@@ -64,7 +64,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from binpack.io import write_atomic
+from binpack.io import check_output_file, write_atomic
 from binpack.placements import PlacementsFileError, as_container, read_placements, validate_placements
 
 __all__ = [
@@ -653,8 +653,7 @@ def render_packing(
     if title:
         fig.suptitle(title, fontsize=10)
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(str(path), format="png")
+        write_atomic(path, lambda temporary: fig.savefig(str(temporary), format="png"))
     return fig
 
 
@@ -702,8 +701,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             except ValueError as error:
                 ap.error(str(error))
     for option, value in (("--out", args.out), ("--render-out", args.render_out)):
-        if value is not None and Path(value).is_dir():
-            ap.error(f"{option} {value} is a directory, not a file")
+        if value is not None:
+            try:
+                check_output_file(value, option, inputs=[args.placements])
+            except ValueError as error:
+                ap.error(str(error))
     try:
         records = read_placements(args.placements, container)
     except (PlacementsFileError, FileNotFoundError) as exc:

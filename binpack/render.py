@@ -52,6 +52,7 @@ from typing import Any, Iterable, Sequence
 
 import numpy as np
 
+from binpack.io import check_output_file, write_atomic
 from binpack.placements import (
     Box,
     PlacementsFileError,
@@ -513,13 +514,10 @@ def _fit_zoom(ax, lim: Sequence[float], margin: float = 0.96) -> None:
 
 def _save(fig, path: str | Path, dpi: int) -> Path:
     path = Path(path)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
     suffix = path.suffix.lower()
     fmt = suffix[1:] if suffix in STATIC_FORMATS else "png"  # no/odd suffix: PNG bytes
-    fig.savefig(path, format=fmt, dpi=dpi, bbox_inches="tight", pad_inches=0.05,
-                facecolor="white")
-    return path
+    return write_atomic(path, lambda temporary: fig.savefig(temporary, format=fmt, dpi=dpi, bbox_inches="tight",
+                                                           pad_inches=0.05, facecolor="white"))
 
 
 def render_png(
@@ -976,11 +974,7 @@ def render_html(
     page = _HTML_TEMPLATE.replace("__DATA__", _json_for_script(data)).replace(
         "__TITLE__", _html.escape(title)
     )
-    path = Path(path)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(page, encoding="utf-8")
-    return path
+    return write_atomic(path, page)
 
 
 # --------------------------------------------------------------------------- dispatch
@@ -1043,6 +1037,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             if value is not None and Path(value).suffix.lower() not in allowed:
                 raise ValueError(f"{opt} {value}: unsupported suffix; use one of "
                                  f"{', '.join(allowed)}")
+            if value is not None:
+                check_output_file(value, opt)  # before anything is written
         container = (
             tuple(args.container) if args.container is not None
             else load_container(args.jsonl) or DEFAULT_CONTAINER

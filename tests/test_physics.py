@@ -285,6 +285,8 @@ def test_cli_bad_input_fails_clearly(tmp_path, capsys, content, message):
         (["--container", "nan", "10", "10"], "--container must be three positive integers"),
         (["--out", "folder"], "--out {folder} is a directory"),
         (["--render-index", "0", "--render-out", "folder"], "--render-out {folder} is a directory"),
+        (["--out", "{src}"], "--out {src} is an input of this command"),
+        (["--out", "{src}/summary.json"], "--out {src}/summary.json: {src} is a file, not a folder"),
     ],
 )
 def test_cli_bad_options_are_refused_up_front(tmp_path, capsys, args, message):
@@ -292,12 +294,12 @@ def test_cli_bad_options_are_refused_up_front(tmp_path, capsys, args, message):
     folder = tmp_path / "folder"
     folder.mkdir()
     argv = [str(src), "--container", "10", "10", "10", "--workers", "1"]
-    argv += [str(folder) if a == "folder" else a for a in args]
+    argv += [str(folder) if a == "folder" else a.format(src=src) for a in args]
     with pytest.raises(SystemExit) as exc:
         main(argv)
     assert exc.value.code == 2
     out, err = capsys.readouterr()
-    assert err.splitlines()[-1].startswith(f"python -m binpack.physics: error: {message.format(folder=folder)}")
+    assert err.splitlines()[-1].startswith(f"python -m binpack.physics: error: {message.format(folder=folder, src=src)}")
     assert out == ""  # nothing simulated
 
 

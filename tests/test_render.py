@@ -422,7 +422,9 @@ def test_cli_in_process(tmp_path, capsys):
         (["placements.jsonl", "--index", "1", "--container", "10", "10", "6", "--out", "o.png"],
          "outside the container"),
         (["placements.jsonl", "--out", "o.gif"], "unsupported suffix"),
-        (["placements.jsonl", "--out", "folder.png"], "Is a directory"),
+        (["placements.jsonl", "--out", "folder.png"], "is a directory, not a file"),
+        (["placements.jsonl", "--out", "o.png", "--steps", "folder.png"], "--steps"),
+        (["placements.jsonl", "--out", "bad.jsonl/o.png"], "bad.jsonl is a file, not a folder"),
         (["placements.jsonl", "--container", "0", "10", "10", "--out", "o.png"], "container sizes must be positive"),
     ],
 )
