@@ -178,8 +178,8 @@ def _records(
     stop_at: int | None = None,
 ) -> Iterator[dict[str, Any]]:
     """The records of a placements file in file order, each validated (item rotations and
-    overlaps included); with ``stop_at`` only the
-    index of the records other than the one with that index is read. A duplicate index is refused."""
+    overlaps included); with ``stop_at``, of the records other than the one with that index only
+    the index is read. A duplicate index is refused."""
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"placements file not found: {path}")
