@@ -4,6 +4,8 @@ A container is split recursively until every piece has all sides in ``[min_side,
 any piece with a side above ``max_side`` is split along such an axis (chosen at random) at a
 random position that leaves both parts at least ``min_side`` long. The pieces tile the
 container exactly, so a perfect packing of the sequence exists (its volume is the container's).
+A ``max_side`` at or above a container side leaves that side uncut (so with ``max_side`` at least
+every side the one piece is the whole container): no piece is ever larger than the container.
 
 Two orders are defined over the same pieces:
 
