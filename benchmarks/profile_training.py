@@ -12,8 +12,9 @@ profiles the last one with cProfile (the top entries by own time):
 * ``tuned``: encoder (16, 32), denoiser width 32, shared critic encoder, critic width 64 (the
   ``scale`` config), the candidate features computed once per collected state.
 
-Two more variants are not trained anywhere, only timed: ``narrow critic`` (critic width 32) and
-``batch 512`` (the same replay ratio in half the updates). ``--only`` times the named variants;
+Three more variants are not trained anywhere, only timed: ``narrow critic`` (critic width 32),
+``batch 512`` (the same replay ratio in half the updates) and ``collection only`` (a replay
+ratio so small that no update is made: what collecting alone costs). ``--only`` times the named variants;
 ``--no-profile`` times ``tuned`` without cProfile too.
 
     python benchmarks/profile_training.py --out benchmarks/results/profile.json
@@ -40,6 +41,7 @@ VARIANTS = {
     "tuned": [],
     "narrow critic": ["agent.critic_hidden=32"],
     "batch 512": ["optim.batch_size=512"],
+    "collection only": ["optim.replay_ratio=0.0001"],
 }
 
 

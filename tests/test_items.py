@@ -204,3 +204,30 @@ def test_committed_test_files_match_the_generator():
         assert sequences[:50] == generate_sequences(dataset, 50, seed=2021)
         if dataset != "rs":
             assert all(sum(l * w * h for l, w, h in s) == 1000 for s in sequences)
+
+
+def test_a_sequence_file_is_read_once_until_it_changes(tmp_path, monkeypatch):
+    import binpack.envs.items as items_module
+
+    reads = []
+    read = items_module.read_sequence_file
+    monkeypatch.setattr(items_module, "read_sequence_file", lambda path: reads.append(path) or read(path))
+    path = tmp_path / "s.json"
+    save_sequences(path, [[[2, 2, 2], [3, 3, 3]]], container=(10, 10, 10))
+    first, second = make_item_source(str(path)), make_item_source(str(path), seed=1)
+    assert len(reads) == 1 and torch.equal(first.items, second.items)
+    save_sequences(path, [[[4, 4, 4]], [[5, 5, 5], [2, 2, 2]]], container=(10, 10, 10))
+    changed = make_item_source(str(path))
+    assert len(reads) == 2 and changed.num_sequences == 2 and changed.items[1, 0].tolist() == [5, 5, 5]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--num", "0"], "--num must be >= 1, got 0"),
+    (["--datasets", "rs", "foo"], "unknown datasets ['foo']"),
+    (["--container", "0", "10", "10"], "--container must be three positive ints, got [0, 10, 10]"),
+])
+def test_the_test_set_writer_refuses_bad_arguments_before_writing(tmp_path, capsys, args, message):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--out", str(tmp_path / "out"), "--num", "5", *args])
+    assert exit_info.value.code == 2 and message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()

@@ -22,7 +22,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from binpack.envs.items import make_item_source
+from binpack.envs.items import DATASETS, make_item_source
 from binpack.envs.sequences import SUFFIXES, save_sequences
 
 
@@ -42,6 +42,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--container", type=int, nargs=3, default=[10, 10, 10])
     parser.add_argument("--format", choices=[s.lstrip(".") for s in SUFFIXES], default="npz")
     args = parser.parse_args(argv)
+    # checked before any file is written (argparse's error: one line and status 2)
+    if args.num < 1:
+        parser.error(f"--num must be >= 1, got {args.num}")
+    if min(args.container) < 1:
+        parser.error(f"--container must be three positive ints, got {args.container}")
+    unknown = [name for name in args.datasets if name not in DATASETS]
+    if unknown:
+        parser.error(f"unknown datasets {unknown}; expected some of {list(DATASETS)}")
     for dataset in args.datasets:
         sequences = generate_sequences(dataset, args.num, args.seed, args.container)
         path = args.out / f"{dataset}.{args.format}"

@@ -303,6 +303,23 @@ class SequenceSet(ItemSource):
 DATASETS = ("rs", "cut1", "cut2")
 
 
+_READ: dict[tuple, tuple] = {}
+
+
+def _read_once(path: Path) -> tuple:
+    """:func:`read_sequence_file` of ``path``, read again only when the file changes: an
+    evaluation builds several envs on one file (the batched pass, the latency pass, the policy's
+    probe), and reading a 2,000-sequence file takes seconds. SequenceSet never changes its input."""
+    stat = path.stat() if path.is_file() else None
+    key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size) if stat else None
+    if key is None:
+        return read_sequence_file(path)  # the reader names what is wrong with the path
+    if key not in _READ:
+        _READ.clear()  # one file at a time: an evaluation's, not every file a process ever read
+        _READ[key] = read_sequence_file(path)
+    return _READ[key]
+
+
 def make_item_source(
     items,
     container: Sequence[int] = (10, 10, 10),
@@ -333,7 +350,7 @@ def make_item_source(
         path = Path(items)
         if not path.suffix:
             raise ValueError(f"unknown item source {str(items)!r}; expected one of {DATASETS} or a file path")
-        sequences, file_container = read_sequence_file(path)
+        sequences, file_container = _read_once(path)
         return SequenceSet(sequences, name=str(path), seed=seed, weights=weights, container=file_container)
     if options:
         raise ValueError(f"item_options {sorted(options)} do not apply to explicit sequences")
