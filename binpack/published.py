@@ -1,4 +1,4 @@
-"""Published figures the project is measured against (REFERENCE.md sections 1 and 2).
+"""Published figures the project is measured against (Han et al. Table III; Zhao et al. 2021 Table 3).
 
 ``TABLE_III``: the paper's Table III (RS, CUT-1, CUT-2; mean #items, utilisation %), in
 its setting. ``ZHAO_2021``: Zhao et al. (AAAI 2021) Table 3, utilisation % of their DRL

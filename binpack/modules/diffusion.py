@@ -1,6 +1,6 @@
 """The diffusion actor: a reverse denoising chain that generates one logit per action.
 
-Following D2SAC-style discrete diffusion policies (REFERENCE.md section 5), the chain runs
+Following D2SAC-style discrete diffusion policies (Du et al., 2023), the chain runs
 from Gaussian noise ``x_T`` to ``x_0`` in R^A, conditioned on the state encoding; ``x_0``
 times ``logit_scale`` are the logits (``logits`` key) of the masked categorical policy that
 :func:`~binpack.modules.policy.make_actor` puts on top (a large finite negative on infeasible
