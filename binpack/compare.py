@@ -15,6 +15,7 @@ Library use:
 
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 from pathlib import Path
@@ -56,11 +57,10 @@ def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_d
         preset = env_preset(dataset)
         preset.update(setting)
         for policy in policies:
-            folder = runs_dir / dataset / Path(policy).stem
+            folder = runs_dir / dataset / policy.replace("/", "__")
             summary_path = folder / "summary.json"
-            if summary_path.exists():
-                summary = json.loads(summary_path.read_text())
-            else:
+            summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
+            if not same_run(summary, policy, preset, eval_options):
                 summary, records = evaluate(policy, env_kwargs(preset), preset["test_file"], **eval_options)
                 write_evaluation(folder, summary, records)
             rows.setdefault(policy, {})[dataset] = summary
@@ -69,11 +69,28 @@ def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_d
     return rows
 
 
+def same_run(summary: dict | None, policy: str, preset: dict, eval_options: dict) -> bool:
+    """Whether a kept ``summary`` is the evaluation asked for: the same policy, test file,
+    number of sequences and env settings (a kept run of other options is evaluated again).
+
+    >>> kept = {"policy": "dbl", "data": "t.npz", "num_sequences": 8, "env": {"orientations": 6, "lookahead": 1}}
+    >>> same_run(kept, "dbl", {"test_file": "t.npz", "orientations": 6}, {"num_sequences": 8})
+    True
+    >>> same_run(kept, "dbl", {"test_file": "t.npz", "orientations": 6}, {"num_sequences": 2000})
+    False
+    """
+    if summary is None:
+        return False
+    wanted_env = json.loads(json.dumps(env_kwargs(preset)))  # tuples as JSON has them: lists
+    return (summary.get("policy") == policy and summary.get("data") == str(preset["test_file"])
+            and summary.get("num_sequences") == eval_options.get(
+                "num_sequences", inspect.signature(evaluate).parameters["num_sequences"].default)
+            and all(summary.get("env", {}).get(key) == value for key, value in wanted_env.items()))
+
+
 def check_comparison(policies, datasets, eval_options: dict) -> None:
     """Raise ``ValueError`` naming the problem before anything is evaluated: an unknown
     dataset, policy or ``eval`` option, or no latency pass (the table reports p99)."""
-    import inspect
-
     for name, values in (("policies", policies), ("datasets", datasets)):
         if isinstance(values, str) or not all(isinstance(v, str) for v in values) or not len(values):
             example = "dbl" if name == "policies" else "rs"

@@ -3,6 +3,7 @@ naming the problem; for the CLIs one line on stderr and exit status 2), and an e
 ``eval.out`` that only a completed run changes."""
 
 import base64
+import functools
 import json
 import os
 import re
@@ -496,3 +497,29 @@ def test_only_a_completed_run_changes_eval_out(tmp_path, cli_inputs):
     assert "placements" in json.loads(after["placements.jsonl"].splitlines()[0])
     assert "| policy | hm |" in after["table.md"].decode()
     assert not [p for p in after if Path(p).name.startswith(".") and Path(p).parent == Path(".")], "temporary files"
+
+
+def test_compare_reuses_a_kept_run_only_when_it_is_the_evaluation_asked_for(tmp_path, monkeypatch):
+    """A kept summary of 2 sequences (or of another setting) no longer stands in for 3."""
+    import binpack.compare as compare
+
+    calls = []
+
+    @functools.wraps(compare.evaluate)  # its signature too: compare checks the options against it
+    def counted(*args, **kwargs):
+        calls.append(args)
+        return evaluate(*args, **kwargs)
+
+    evaluate = compare.evaluate
+    monkeypatch.setattr(compare, "evaluate", counted)
+    options = {"num_sequences": 2, "latency_decisions": 2, "progress": False}
+    zhao = {"orientations": 1, "support": "zhao"}
+    first = compare.run_comparison(["dbl"], ["cut1"], zhao, options, tmp_path)
+    compare.run_comparison(["dbl"], ["cut1"], zhao, options, tmp_path)
+    assert len(calls) == 1
+    more = compare.run_comparison(["dbl"], ["cut1"], zhao, {**options, "num_sequences": 3}, tmp_path)
+    other = compare.run_comparison(["dbl"], ["cut1"], {**zhao, "orientations": 2}, {**options, "num_sequences": 3},
+                                   tmp_path)
+    assert len(calls) == 3
+    assert first["dbl"]["cut1"]["num_sequences"] == 2 and more["dbl"]["cut1"]["num_sequences"] == 3
+    assert other["dbl"]["cut1"]["env"]["orientations"] == 2
