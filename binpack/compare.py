@@ -2,8 +2,9 @@
 
 ``python -m binpack.compare setting=paper policies=[dbl,best_fit] datasets=[rs,cut1,cut2]``
 evaluates each (dataset, policy) on the dataset's test file through
-:func:`binpack.evaluate.evaluate` (one folder each under ``runs_dir``; a folder with a
-``summary.json`` is reused, so an interrupted comparison resumes), then writes to ``out``:
+:func:`binpack.evaluate.evaluate` (one folder each under ``runs_dir``; a folder whose
+``summary.json`` is the same evaluation, :func:`same_run`, is reused, so an interrupted
+comparison resumes), then writes to ``out``:
 ``table.md`` (mean #items / utilisation / decision ms p99, the published figures beside) and
 ``summaries.json``.
 
