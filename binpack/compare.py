@@ -30,6 +30,7 @@ from binpack.evaluate import (
     evaluate,
     exit_on_bad_input,
     resolve_path,
+    trained_env,
     write_evaluation,
 )
 from binpack.heuristics import HEURISTICS
@@ -51,18 +52,21 @@ def env_preset(dataset: str) -> dict:
 
 
 def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_dir: Path) -> dict:
-    """{policy: {dataset: summary}}, evaluating what ``runs_dir`` does not hold yet."""
+    """{policy: {dataset: summary}}, evaluating what ``runs_dir`` does not hold yet. A checkpoint
+    is evaluated in the env it was trained in (its action space, rules and container,
+    :func:`binpack.evaluate.trained_env`) but under the comparison's ``setting``."""
     check_comparison(policies, datasets, eval_options)
     rows: dict = {}
     for dataset in datasets:
         preset = env_preset(dataset)
         preset.update(setting)
         for policy in policies:
+            env_config = trained_env(env_kwargs(preset), policy, explicit=set(setting))
             folder = runs_dir / dataset / policy.replace("/", "__")
             summary_path = folder / "summary.json"
             summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
-            if not same_run(summary, policy, preset, eval_options):
-                summary, records = evaluate(policy, env_kwargs(preset), preset["test_file"], **eval_options)
+            if not same_run(summary, policy, preset["test_file"], env_config, eval_options):
+                summary, records = evaluate(policy, env_config, preset["test_file"], **eval_options)
                 write_evaluation(folder, summary, records)
             rows.setdefault(policy, {})[dataset] = summary
             log.info("%-6s %-24s %5.1f%% %5.1f items  p99 %.2f ms", NAMES[dataset], policy,
@@ -70,20 +74,20 @@ def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_d
     return rows
 
 
-def same_run(summary: dict | None, policy: str, preset: dict, eval_options: dict) -> bool:
+def same_run(summary: dict | None, policy: str, data: str, env_config: dict, eval_options: dict) -> bool:
     """Whether a kept ``summary`` is the evaluation asked for: the same policy, test file,
     number of sequences and env settings (a kept run of other options is evaluated again).
 
     >>> kept = {"policy": "dbl", "data": "t.npz", "num_sequences": 8, "env": {"orientations": 6, "lookahead": 1}}
-    >>> same_run(kept, "dbl", {"test_file": "t.npz", "orientations": 6}, {"num_sequences": 8})
+    >>> same_run(kept, "dbl", "t.npz", {"orientations": 6}, {"num_sequences": 8})
     True
-    >>> same_run(kept, "dbl", {"test_file": "t.npz", "orientations": 6}, {"num_sequences": 2000})
+    >>> same_run(kept, "dbl", "t.npz", {"orientations": 6}, {"num_sequences": 2000})
     False
     """
     if summary is None:
         return False
-    wanted_env = json.loads(json.dumps(env_kwargs(preset)))  # tuples as JSON has them: lists
-    return (summary.get("policy") == policy and summary.get("data") == str(preset["test_file"])
+    wanted_env = json.loads(json.dumps(env_config))  # tuples as JSON has them: lists
+    return (summary.get("policy") == policy and summary.get("data") == str(data)
             and summary.get("num_sequences") == eval_options.get(
                 "num_sequences", inspect.signature(evaluate).parameters["num_sequences"].default)
             and all(summary.get("env", {}).get(key) == value for key, value in wanted_env.items()))

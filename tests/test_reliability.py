@@ -523,3 +523,20 @@ def test_compare_reuses_a_kept_run_only_when_it_is_the_evaluation_asked_for(tmp_
     assert len(calls) == 3
     assert first["dbl"]["cut1"]["num_sequences"] == 2 and more["dbl"]["cut1"]["num_sequences"] == 3
     assert other["dbl"]["cut1"]["env"]["orientations"] == 2
+
+
+def test_compare_evaluates_a_shipped_checkpoint_in_the_env_it_was_trained_in(tmp_path):
+    """The preset's grid env used to refuse it ("built for action_mode=candidates"); the
+    comparison's setting still holds, so another orientation count is refused by name."""
+    import binpack.compare as compare
+    from binpack.checkpoint import CheckpointError
+
+    checkpoint = "checkpoints/zhao-rs.pt"
+    options = {"num_sequences": 2, "latency_decisions": 2, "progress": False}
+    rows = compare.run_comparison([checkpoint], ["rs"], {"orientations": 1, "support": "zhao"}, options, tmp_path)
+    env = rows[checkpoint]["rs"]["env"]
+    assert env["action_mode"] == "candidates" and env["num_candidates"] == 64
+    assert env["orientations"] == 1 and env["support"] == "zhao"
+    assert (tmp_path / "rs" / "checkpoints__zhao-rs.pt" / "summary.json").is_file()
+    with pytest.raises(CheckpointError, match="built for orientations=1, but the env has orientations=2"):
+        compare.run_comparison([checkpoint], ["rs"], {"orientations": 2, "support": "zhao"}, options, tmp_path)
