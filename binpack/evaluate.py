@@ -201,9 +201,6 @@ def evaluate(
     data = resolve_path(data_path)
     start = time.perf_counter()
     env = PackingEnv(batch_size=min(batch_size, num_sequences), items=str(data), **env_config)
-    available = env.source.num_sequences
-    if available is not None and num_sequences > available:
-        raise ValueError(f"{data} holds {available} sequences, fewer than num_sequences={num_sequences}")
     policy = load_policy(policy_spec, env, policy_options)
     records, episodes_wall = run_episodes(policy, env, num_sequences, progress=progress)
 

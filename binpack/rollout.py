@@ -66,10 +66,17 @@ def run_episodes(
     """Play sequences ``first_sequence .. + num_sequences`` once each with ``policy``.
 
     The env's slots take the sequences in order as they free up; slots with nothing left to
-    play stay ended. Returns the records in sequence order and the wall time.
+    play stay ended. Returns the records in sequence order and the wall time. A sequence
+    file must hold them all (the env itself cycles a file, for training).
     """
     (batch,) = env.batch_size
+    first_sequence = require_int("first_sequence", first_sequence, minimum=0)
+    num_sequences = require_int("num_sequences", num_sequences, minimum=0)
     stop = first_sequence + num_sequences
+    available = env.source.num_sequences
+    if available is not None and stop > available:
+        raise ValueError(f"{getattr(env.source, 'name', 'the item source')} holds {available} sequences, fewer than "
+                         f"first_sequence + num_sequences = {first_sequence} + {num_sequences}")
     env.next_sequence_index = first_sequence
     records: dict[int, EpisodeRecord] = {}
     bar = _progress(num_sequences, progress)

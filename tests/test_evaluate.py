@@ -174,8 +174,26 @@ def test_summary_records_the_policy_options():
 
 
 def test_too_many_sequences_requested_fails():
-    with pytest.raises(ValueError, match="fewer than num_sequences"):
+    with pytest.raises(ValueError, match=r"holds 2000 sequences, fewer than first_sequence \+ num_sequences = 0 \+ 2001"):
         evaluate("dbl", SETTING, CUT1, num_sequences=2001, progress=False)
+
+
+def test_run_episodes_never_plays_a_sequence_of_a_file_twice(tmp_path):
+    """The env cycles a file (for training); a library rollout past its end used to replay its
+    first sequences as if they were new ones."""
+    from binpack.envs import PackingEnv
+    from binpack.envs.sequences import save_sequences
+    from binpack.heuristics import make_heuristic
+    from binpack.rollout import run_episodes
+
+    path = tmp_path / "three.json"
+    save_sequences(path, [[[2, 2, 2]], [[3, 3, 3]], [[4, 4, 4]]])
+    env = PackingEnv(batch_size=2, items=str(path))
+    policy = make_heuristic("dbl", env)
+    records, _ = run_episodes(policy, env, num_sequences=2, first_sequence=1, progress=False)
+    assert [r.items for r in records] == [[[3, 3, 3]], [[4, 4, 4]]]
+    with pytest.raises(ValueError, match=r"holds 3 sequences, fewer than first_sequence \+ num_sequences = 2 \+ 2"):
+        run_episodes(policy, env, num_sequences=2, first_sequence=2, progress=False)
 
 
 @pytest.mark.parametrize("switch", [["eval.physics=true"], ["eval.physics.enabled=true", "eval.physics.workers=1"]])
