@@ -88,13 +88,22 @@ def test_cut_source_lengths_match_the_published_statistics():
 def test_sequence_files_round_trip(tmp_path, suffix):
     sequences = generate_sequences("cut2", 5, seed=1) + [[[2, 3, 4]], [[10, 10, 10], [5, 5, 5]]]
     path = tmp_path / f"seq{suffix}"
-    save_sequences(path, sequences, container=(10, 10, 10))
+    save_sequences(path, sequences, container=None if suffix == ".pt" else (10, 10, 10))
     assert load_sequences(path) == sequences
     source = make_item_source(path)
     assert source.num_sequences == 7
     batch = source.get(torch.tensor([6, 7]))
     assert batch.items[0, :2].tolist() == [[10, 10, 10], [5, 5, 5]]
     assert batch.items[1, :len(sequences[0])].tolist() == sequences[0]
+
+
+@pytest.mark.parametrize("sequences, container, kept", [
+    ([[[2, 3, 4, 1.5]]], None, "item weights"), ([[[2, 3, 4]]], (10, 10, 10), "a container")])
+def test_published_format_refuses_what_it_cannot_hold(tmp_path, sequences, container, kept):
+    path = tmp_path / "seq.pt"
+    with pytest.raises(SequenceFileError, match=f"holds item sizes only, not {kept}; write .json or .npz"):
+        save_sequences(path, sequences, container=container)
+    assert not path.exists()
 
 
 def test_published_format_is_a_plain_torch_list(tmp_path):
@@ -225,6 +234,7 @@ def test_a_sequence_file_is_read_once_until_it_changes(tmp_path, monkeypatch):
     (["--num", "0"], "--num must be >= 1, got 0"),
     (["--datasets", "rs", "foo"], "unknown datasets ['foo']"),
     (["--container", "0", "10", "10"], "--container must be three positive ints, got [0, 10, 10]"),
+    (["--format", "pt", "--container", "20", "20", "20"], "--format pt holds item sizes only"),
 ])
 def test_the_test_set_writer_refuses_bad_arguments_before_writing(tmp_path, capsys, args, message):
     with pytest.raises(SystemExit) as exit_info:

@@ -25,6 +25,8 @@ import torch
 from binpack.envs.items import DATASETS, make_item_source
 from binpack.envs.sequences import SUFFIXES, save_sequences
 
+BENCHMARK_CONTAINER = [10, 10, 10]
+
 
 def generate_sequences(dataset: str, num: int, seed: int, container: Sequence[int] = (10, 10, 10)) -> list:
     """The first ``num`` sequences of a generated dataset (``rs``, ``cut1``, ``cut2``) as lists."""
@@ -39,7 +41,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--num", type=int, default=2000, help="sequences per dataset")
     parser.add_argument("--seed", type=int, default=2021)
     parser.add_argument("--datasets", nargs="+", default=["rs", "cut1", "cut2"])
-    parser.add_argument("--container", type=int, nargs=3, default=[10, 10, 10])
+    parser.add_argument("--container", type=int, nargs=3, default=BENCHMARK_CONTAINER)
     parser.add_argument("--format", choices=[s.lstrip(".") for s in SUFFIXES], default="npz")
     args = parser.parse_args(argv)
     # checked before any file is written (argparse's error: one line and status 2)
@@ -50,10 +52,14 @@ def main(argv: Sequence[str] | None = None) -> None:
     unknown = [name for name in args.datasets if name not in DATASETS]
     if unknown:
         parser.error(f"unknown datasets {unknown}; expected some of {list(DATASETS)}")
+    published = args.format == "pt"  # Zhao et al.'s format names no container: the benchmark's
+    if published and args.container != BENCHMARK_CONTAINER:
+        parser.error(f"--format pt holds item sizes only, for the {BENCHMARK_CONTAINER} benchmark container; "
+                     f"write npz or json for --container {args.container}")
     for dataset in args.datasets:
         sequences = generate_sequences(dataset, args.num, args.seed, args.container)
         path = args.out / f"{dataset}.{args.format}"
-        save_sequences(path, sequences, container=args.container)
+        save_sequences(path, sequences, container=None if published else args.container)
         lengths = [len(s) for s in sequences]
         volumes = [sum(l * w * h for l, w, h in s) for s in sequences]
         print(

@@ -146,6 +146,10 @@ def save_sequences(
     if path.suffix not in SUFFIXES:
         raise SequenceFileError(f"{path}: unknown sequence file suffix {path.suffix!r}; expected one of {SUFFIXES}")
     items, lengths, weights = validate_sequences(sequences, str(path))
+    if path.suffix == ".pt" and (weights is not None or container is not None):
+        kept = "item weights" if weights is not None else "a container"
+        raise SequenceFileError(f"{path}: the .pt format (Zhao et al.'s) holds item sizes only, not {kept}; "
+                                f"write .json or .npz to keep them")
     if path.suffix == ".pt":
         save_torch(path, [[list(map(int, item[:3])) for item in seq] for seq in sequences])
     elif path.suffix == ".json":
