@@ -42,12 +42,14 @@ MuJoCo is imported lazily; install it with ``pip install binpack[physics]``.
 
 Command line::
 
-    python -m binpack.physics placements.jsonl --container 10 10 10 \\
-        [--mode sequential|all] [--out summary.json] \\
+    python -m binpack.physics placements.jsonl [--container L W H] \\
+        [--mode sequential|all] [--out physics.json] \\
         [--render-index i --render-out file.png]
 
 The file (``binpack.evaluate``'s ``placements.jsonl``) is read and checked by
-:func:`binpack.placements.read_placements`, item rotations and overlaps included.
+:func:`binpack.placements.read_placements`, item rotations and overlaps included, in the
+container of the evaluation's ``summary.json`` beside it (a ``--container`` must match it;
+:func:`binpack.placements.packing_container`).
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from binpack.io import check_output_file, write_atomic
-from binpack.placements import PlacementsFileError, as_container, read_placements, validate_placements
+from binpack.placements import PlacementsFileError, packing_container, read_placements, validate_placements
 
 __all__ = [
     "PhysicsConfig",
@@ -668,7 +670,9 @@ def _build_parser() -> argparse.ArgumentParser:
         description="Replay packings from a placements .jsonl file in MuJoCo and report their physical stability.",
     )
     ap.add_argument("placements", help="JSONL file: one {'index', 'items', 'placements'} object per line")
-    ap.add_argument("--container", nargs=3, type=float, required=True, metavar=("L", "W", "H"))
+    ap.add_argument("--container", nargs=3, type=float, default=None, metavar=("L", "W", "H"),
+                    help="container size (default: summary.json's beside the jsonl, which it must match, "
+                         "else 10 10 10)")
     ap.add_argument("--mode", choices=MODES, default="sequential")
     ap.add_argument("--out", default=None, help="write a JSON summary here")
     ap.add_argument("--workers", type=int, default=2)
@@ -689,7 +693,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if (args.render_index is None) != (args.render_out is None):
         ap.error("--render-index and --render-out must be given together")
     try:
-        container = as_container(args.container)
+        container = packing_container(args.placements, args.container)
+    except PlacementsFileError as error:
+        ap.exit(2, f"{ap.prog}: error: {error}\n")
     except ValueError:
         ap.error(f"--container must be three positive integers, got {args.container}")
     options = {"workers": ">", "seed": ">=", **{name: NUMBER_FIELDS[name] for name in CONFIG_OPTIONS}}

@@ -13,7 +13,8 @@ one JSON object per line::
 sequence played: box ``k`` is item ``k`` turned, and items after the last box were left
 unplaced) are optional, and so is ``masses`` (kg per box; read by :mod:`binpack.physics`).
 Blank lines are skipped; other keys are ignored. ``summary.json`` beside the file names the
-container (``{"env": {"container": ...}}``; :func:`load_container`).
+container (``{"env": {"container": ...}}``; :func:`load_container`, and
+:func:`packing_container` for a command line's ``--container``).
 
 * :func:`validate_placements` -- the check of one packing (ints, positive sizes, inside the
   container; optionally item rotations and overlaps);
@@ -49,14 +50,17 @@ from typing import Any, Iterable, Iterator, Sequence
 import numpy as np
 
 Box = tuple[int, int, int, int, int, int]
+DEFAULT_CONTAINER: tuple[int, int, int] = (10, 10, 10)  # the benchmark's
 
 __all__ = [
     "Box",
+    "DEFAULT_CONTAINER",
     "PlacementsFileError",
     "as_container",
     "as_int",
     "load_container",
     "load_placements",
+    "packing_container",
     "read_placements",
     "validate_placements",
 ]
@@ -249,6 +253,22 @@ def load_placements(
     seen = [record["index"] for record in records]
     available = f"{len(seen)} records, indices {min(seen)}..{max(seen)}" if seen else "no records"
     raise PlacementsFileError(f"{path}: index {index} not found ({available})")
+
+
+def packing_container(jsonl_path: str | os.PathLike, given: Sequence[int] | None = None) -> tuple[int, int, int]:
+    """The container a placements file's boxes were placed in: ``given`` (a command line's
+    ``--container``), else the one ``summary.json`` beside the file names
+    (:func:`load_container`), else the benchmark's :data:`DEFAULT_CONTAINER`. A ``given``
+    container other than the summary's raises :class:`PlacementsFileError`: the packings were
+    made in the summary's, and in a larger one, say, physics would let their boxes slide."""
+    recorded = load_container(jsonl_path)
+    if given is None:
+        return recorded or DEFAULT_CONTAINER
+    container = as_container(given)
+    if recorded is not None and container != recorded:
+        raise PlacementsFileError(f"--container {list(container)} differs from the container "
+                                  f"{list(recorded)} of {Path(jsonl_path).with_name('summary.json')}")
+    return container
 
 
 def load_container(jsonl_path: str | os.PathLike) -> tuple[int, int, int] | None:

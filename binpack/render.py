@@ -56,9 +56,11 @@ from binpack.io import check_output_file, write_atomic
 from binpack.placements import (
     Box,
     PlacementsFileError,
+    DEFAULT_CONTAINER,
     as_container,
     load_container,
     load_placements,
+    packing_container,
     validate_placements,
 )
 
@@ -83,7 +85,6 @@ __all__ = [
     "main",
 ]
 
-DEFAULT_CONTAINER: tuple[int, int, int] = (10, 10, 10)
 STATIC_FORMATS = (".png", ".pdf", ".svg")
 HTML_FORMATS = (".html", ".htm")
 
@@ -1019,7 +1020,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--index", type=int, default=0, help="record 'index' to render (default 0)")
     p.add_argument("--out", required=True, help="output file; format from suffix (.png, .html)")
     p.add_argument("--container", type=int, nargs=3, metavar=("L", "W", "H"), default=None,
-                   help="container size (default: summary.json beside the jsonl, else 10 10 10)")
+                   help="container size (default: summary.json's beside the jsonl, which it must "
+                   "match, else 10 10 10)")
     p.add_argument("--steps", default=None, help="also write a step-strip PNG here")
     p.add_argument("--step-list", type=int, nargs="+", default=None, metavar="S",
                    help="1-based steps for --steps (default: ~5 evenly spaced)")
@@ -1039,11 +1041,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                  f"{', '.join(allowed)}")
             if value is not None:
                 check_output_file(value, opt)  # before anything is written
-        container = (
-            tuple(args.container) if args.container is not None
-            else load_container(args.jsonl) or DEFAULT_CONTAINER
-        )
-        container = as_container(container)
+        container = packing_container(args.jsonl, args.container)
         _, boxes = load_placements(args.jsonl, args.index, container)
         title = args.title
         written = [render(container, boxes, args.out, title=title)]

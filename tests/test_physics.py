@@ -231,6 +231,17 @@ def test_cli_replays_a_file_and_writes_summary_and_render(tmp_path, capsys):
     assert red.sum() > 100
 
 
+@pytest.mark.parametrize("recorded", [None, [12, 12, 12]])
+def test_cli_takes_the_container_from_the_evaluation_summary(tmp_path, recorded):
+    """No --container: summary.json's beside the file (as binpack.evaluate writes it), else 10^3."""
+    src = _write_jsonl(tmp_path / "p.jsonl", [TOWER])
+    if recorded is not None:
+        (tmp_path / "summary.json").write_text(json.dumps({"env": {"container": recorded}}))
+    out = tmp_path / "physics.json"
+    assert main([str(src), "--workers", "1", "--out", str(out)]) == 0
+    assert json.loads(out.read_text())["container"] == (recorded or [10, 10, 10])
+
+
 def test_cli_as_module(tmp_path):
     src = _write_jsonl(tmp_path / "p.jsonl", [SMALL], masses=[[1.0, 2.0, 3.0, 4.0, 0.5, 9.0]])
     out = tmp_path / "s.json"

@@ -471,9 +471,17 @@ def test_cli_container_from_summary(tmp_path, capsys):
     (tmp_path / "summary.json").write_text(json.dumps({"env": {"container": [10, 10, 6]}}))
     assert R.main([str(path), "--index", "1", "--out", str(tmp_path / "o.png")]) == 2
     assert "outside the container [10, 10, 6]" in capsys.readouterr().err
-    # an explicit --container wins over summary.json
+    # the packings were made in summary.json's container: another one is refused, by both CLIs
+    from binpack import physics
+
+    refusal = f"--container [10, 10, 10] differs from the container [10, 10, 6] of {tmp_path / 'summary.json'}"
     assert R.main([str(path), "--index", "1", "--container", "10", "10", "10",
-                   "--out", str(tmp_path / "o.png")]) == 0
+                   "--out", str(tmp_path / "o.png")]) == 2
+    assert capsys.readouterr().err == f"binpack.render: error: {refusal}\n"
+    with pytest.raises(SystemExit) as exc:
+        physics.main([str(path), "--container", "10", "10", "10", "--workers", "1"])
+    assert exc.value.code == 2 and capsys.readouterr().err.endswith(f"error: {refusal}\n")
+    assert not (tmp_path / "o.png").exists()
 
 
 def test_cli_subprocess(tmp_path):
