@@ -74,11 +74,18 @@ class PackingModule(TensorDictModuleBase):
         inputs = td.select(*self.in_keys, strict=False)
         if inputs.batch_dims == 1:
             return inputs
-        return inputs.reshape(-1)
+        return inputs.reshape(inputs.batch_size.numel())  # not -1: ambiguous for an empty batch
 
     def forward(self, td: TensorDictBase) -> TensorDictBase:
         batch = td.batch_size
-        outputs = self.compute(self.flat(td))
+        inputs = self.flat(td)
+        if inputs.batch_size.numel() == 0:
+            # an empty batch: the kernels' reshapes cannot infer a size from no rows, so compute
+            # on one all-zero row (finite for any mask) and keep none of it
+            blank = inputs.apply(lambda value: value.new_zeros((1, *value.shape[1:])), batch_size=[1])
+            outputs = {key: value[:0] for key, value in self.compute(blank).items()}
+        else:
+            outputs = self.compute(inputs)
         for key, value in outputs.items():
             td.set(key, value.reshape(*batch, *value.shape[1:]))
         return td

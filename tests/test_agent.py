@@ -63,10 +63,11 @@ def logits_modules(action_mode="grid"):
 
 
 @pytest.mark.parametrize("action_mode", ["grid", "candidates"])
-@pytest.mark.parametrize("batch", [(6,), (2, 3)])
+@pytest.mark.parametrize("batch", [(6,), (2, 3), (0,), (0, 3), (2, 0)])
 def test_actors_and_critics_take_any_batch_shape(action_mode, batch):
+    """Empty batches too (a filtered batch with no row left): they used to crash the reshapes."""
     actions = 600 if action_mode == "grid" else 24
-    td = observation(6, actions, candidates=action_mode == "candidates", batch=batch)
+    td = observation(math.prod(batch), actions, candidates=action_mode == "candidates", batch=batch)
     for logits in logits_modules(action_mode):
         out = make_actor(logits)(td.clone())
         assert out["action"].shape == batch and out["logits"].shape == (*batch, actions)

@@ -198,6 +198,15 @@ def test_every_heuristic_plays_only_feasible_actions(name, setting):
     assert (td["utilization"] > 0).all()
 
 
+@pytest.mark.parametrize("batch", [(0,), (0, 3), (2, 0)])
+def test_every_heuristic_acts_on_an_empty_batch(batch):
+    env = PackingEnv(batch_size=2, items="cut2", orientations=2, support="zhao")
+    td = env.reset()
+    empty = {(0,): td[:0], (0, 3): td[:0].unsqueeze(1).expand(0, 3), (2, 0): td.unsqueeze(1)[:, :0]}[batch]
+    for name in HEURISTICS:
+        assert make_heuristic(name, env)(empty.clone())["action"].shape == batch, name
+
+
 def test_candidates_mode_follows_the_grid_choice_when_it_is_a_candidate():
     grid_env = PackingEnv(batch_size=8, items="cut1", orientations=2, support="zhao", seed=0)
     cand_env = PackingEnv(batch_size=8, items="cut1", orientations=2, support="zhao", seed=0,

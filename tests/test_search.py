@@ -58,6 +58,14 @@ def test_search_acts_feasibly_and_top_1_is_the_actor():
     assert not torch.equal(boxes(chosen), boxes(greedy))  # the lookahead changes decisions
 
 
+def test_search_acts_on_an_empty_batch():
+    env, actor, critic, td = setup()
+    search = CriticLookahead.from_env(env, actor, critic, top_k=4)
+    with torch.no_grad():
+        assert search(td[:0].clone())["action"].shape == (0,)
+        assert search(td.unsqueeze(1)[:, :0].clone())["action"].shape == (len(td), 0)
+
+
 def test_search_is_deterministic_and_independent_of_the_batch():
     env, actor, critic, td = setup()
     search = CriticLookahead.from_env(env, actor, critic, top_k=3, samples=4)
