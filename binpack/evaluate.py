@@ -344,7 +344,11 @@ def _check_overrides(args: list[str], config_name: str):
         with initialize_config_dir(config_dir=str(CONFIG_DIR), version_base="1.3"):
             cfg = compose(config_name, overrides=list(args))
             OmegaConf.to_container(cfg, resolve=True)
-        check_added_keys(cfg, list(args), open_mappings=OPEN_MAPPINGS.get(config_name, ()))
+            forced = [arg for arg in args if arg.startswith("++")]
+            # ++key=value adds the key where the config has none: checked then like +key=value
+            base = compose(config_name, overrides=[arg for arg in args if arg not in forced]) if forced else None
+        adding = [arg for arg in forced if OmegaConf.select(base, _override_key(arg)) is None]
+        check_added_keys(cfg, list(args), open_mappings=OPEN_MAPPINGS.get(config_name, ()), adding=adding)
         return cfg
     except (HydraException, OmegaConfBaseException) as error:
         lines = []
@@ -360,13 +364,20 @@ def _check_overrides(args: list[str], config_name: str):
 OPEN_MAPPINGS = {"compare": ("settings",)}
 
 
-def check_added_keys(cfg, overrides: list[str], config_dir: Path = CONFIG_DIR, open_mappings=()) -> None:
+def _override_key(override: str) -> str:
+    """The config key of a command-line override: ``++env.x=1`` -> ``env.x``."""
+    return override.lstrip("+~").split("=", 1)[0].split("@", 1)[0]
+
+
+def check_added_keys(cfg, overrides: list[str], config_dir: Path = CONFIG_DIR, open_mappings=(), adding=()) -> None:
     """Refuse a key added with ``+key=value`` unless it goes into a free-form options mapping
     (one that is empty without the command line's additions, such as ``policy_options`` or
     ``env.item_options``, whose consumers check each option by name, or one of ``open_mappings``).
     Elsewhere an added key is read by no one, so ``+env.orientation=1`` (a typo of
-    ``env.orientations``) would quietly change nothing. Config groups (``+experiment=scale``)
-    and ``hydra.*`` keys are left alone.
+    ``env.orientations``) would quietly change nothing. ``adding``: the ``++key=value``
+    overrides whose key the config lacks (they add it, and are checked alike; other ``++``
+    overrides set an existing key). Config groups (``+experiment=scale``) and ``hydra.*``
+    keys are left alone.
 
     >>> from omegaconf import OmegaConf
     >>> cfg = OmegaConf.create({"env": {"orientations": 6, "orientation": 1}, "policy_options": {"search": 1}})
@@ -380,9 +391,9 @@ def check_added_keys(cfg, overrides: list[str], config_dir: Path = CONFIG_DIR, o
 
     added = {}
     for override in overrides:
-        if not override.startswith("+") or override.startswith("++") or "=" not in override:
+        if not override.startswith("+") or "=" not in override or (override.startswith("++") and override not in adding):
             continue
-        key = override[1:].split("=", 1)[0].split("@", 1)[0]
+        key = _override_key(override)
         if key.split(".")[0].split("/")[0] == "hydra" or (Path(config_dir) / key.replace(".", "/")).is_dir():
             continue
         added[key] = override

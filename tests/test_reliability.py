@@ -400,6 +400,7 @@ EVALUATE_BAD = [
     (["+env.orientation=1"], "+env.orientation=1: the config has no key 'env.orientation'"),
     (["+eval.bogus=1"], "+eval.bogus=1: the config has no key 'eval.bogus' (eval takes no new keys"),
     (["+bogus=1"], "+bogus=1: the config has no key 'bogus' (the top level takes no new keys"),
+    (["++env.orientation=1"], "++env.orientation=1: the config has no key 'env.orientation'"),
     (["eval.physics=3"], "eval.physics must be true, false or a mapping"),
     (["policy={inputs}/no-env.pt"], "no-env.pt: the checkpoint has no 'env' entry"),
     (["policy={inputs}/empty.pt"], "empty.pt: the checkpoint's 'actor' state dict is empty"),
@@ -444,6 +445,17 @@ def test_an_added_key_is_taken_only_where_a_mapping_is_open_to_new_keys():
         with pytest.raises(ValueError, match=re.escape(f"{override}: the config has no key "
                                                        f"'{override[1:].split('=')[0]}' ({parent} takes no new keys")):
             harness.check_added_keys(cfg, [override])
+    with pytest.raises(ValueError, match=re.escape("++bogus=1: the config has no key 'bogus'")):
+        harness.check_added_keys(cfg, ["++bogus=1"], adding=["++bogus=1"])  # a ++ that adds its key
+
+
+def test_a_forced_override_is_checked_only_where_it_adds_a_key():
+    """``++key=value`` sets an existing key (as key=value) or adds a new one (as +key=value)."""
+    harness.register_resolvers()  # as the command line does first
+    assert harness._check_overrides(["++env.orientations=2"], "evaluate").env.orientations == 2
+    assert harness._check_overrides(["++policy_options.top_k=2", "policy=lookahead"], "evaluate").policy_options.top_k == 2
+    with pytest.raises(ValueError, match=re.escape("++env.orientation=1: the config has no key 'env.orientation'")):
+        harness._check_overrides(["++env.orientation=1"], "evaluate")
 
 
 def test_every_bad_input_to_compare_is_one_line_and_status_2(tmp_path):
