@@ -187,17 +187,33 @@ def evaluate(
     policy_options: dict | None = None,
     progress: bool = True,
     physics: dict | None = None,
+    threads: int | None = None,
 ) -> tuple[dict, list[EpisodeRecord]]:
     """Evaluate a policy on the first ``num_sequences`` sequences of ``data_path``.
 
     Every option is checked before anything is played; ``latency_decisions=0`` skips the
-    latency pass (the summary's latency entries are then None)."""
+    latency pass (the summary's latency entries are then None). ``threads``: torch threads of
+    the batched pass (None: torch's setting, all cores by default; the latency pass runs on one)."""
     num_sequences = require_int("num_sequences", num_sequences, minimum=1)
     batch_size = require_int("batch_size", batch_size, minimum=1)
     latency_decisions = require_int("latency_decisions", latency_decisions, minimum=0)
     if not isinstance(progress, bool):
         raise ValueError(f"progress must be true or false, got {progress!r}")
+    if threads is not None:
+        threads = require_int("threads", threads, minimum=1)
     physics_check = _physics_check(physics)
+    previous_threads = torch.get_num_threads()
+    try:
+        if threads is not None:
+            torch.set_num_threads(threads)
+        return _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, latency_decisions,
+                         policy_options, progress, physics_check)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, latency_decisions, policy_options,
+              progress, physics_check) -> tuple[dict, list[EpisodeRecord]]:
     data = resolve_path(data_path)
     start = time.perf_counter()
     env = PackingEnv(batch_size=min(batch_size, num_sequences), items=str(data), **env_config)
@@ -302,6 +318,7 @@ def _hydra_main() -> None:
                 policy_options=plain(cfg.policy_options),
                 progress=cfg.eval.progress,
                 physics=physics_options(plain(cfg.eval.physics)),
+                threads=cfg.eval.threads,
             )
         out = Path(cfg.eval.out)
         with exit_on_bad_input("binpack.evaluate"):

@@ -14,6 +14,7 @@ eval:
   batch_size: 500
   latency_decisions: 300
   progress: false
+  threads: null         # torch threads of the batched passes (null: all cores)
 runs_dir: outputs/compare/${setting}   # one evaluate folder per (dataset, policy); reused when complete
 out: experiments/results/${setting}     # the table and the collected summaries
 

@@ -12,6 +12,7 @@ eval:
   batch_size: 500
   latency_decisions: 300
   progress: true
+  threads: null         # torch threads of the batched pass (null: all cores); the latency pass runs on one
   out: outputs/eval/${env.dataset}-${policy_name:${policy}}
   physics:
     enabled: false

@@ -167,6 +167,14 @@ def test_cli_end_to_end(tmp_path):
     assert len((out / "placements.jsonl").read_text().splitlines()) == 6
 
 
+def test_the_batched_pass_runs_on_the_threads_asked_for_and_leaves_the_setting_as_it_was():
+    before = torch.get_num_threads()
+    summary, _ = evaluate("dbl", SETTING, CUT1, num_sequences=2, latency_decisions=0, progress=False, threads=1)
+    assert summary["machine"]["torch_threads"] == 1 and torch.get_num_threads() == before
+    with pytest.raises(ValueError, match="threads must be an int >= 1"):
+        evaluate("dbl", SETTING, CUT1, num_sequences=2, progress=False, threads=0)
+
+
 def test_summary_records_the_policy_options():
     summary, _ = evaluate("lookahead", SETTING, CUT1, num_sequences=2, latency_decisions=0,
                           policy_options={"top_k": 2}, progress=False)

@@ -392,6 +392,7 @@ EVALUATE_BAD = [
     (["eval.latency_decisions=-1"], "latency_decisions must be an int >= 0"),
     (["eval.num_sequences=2.5"], "num_sequences must be an int"),
     (["eval.batch_size=2.0"], "batch_size must be an int"),
+    (["eval.threads=0"], "threads must be an int >= 1, got 0"),
     (["env.orientations=6.0"], "orientations must be one of the ints [1, 2, 6], got 6.0"),
     (["env.orientations=true"], "orientations must be one of the ints [1, 2, 6], got True"),
     (["env.reward_scale=nan"], "reward_scale must be a finite number"),
