@@ -219,8 +219,8 @@ def test_a_sequence_file_is_read_once_until_it_changes(tmp_path, monkeypatch):
     import binpack.envs.items as items_module
 
     reads = []
-    read = items_module.read_sequence_file
-    monkeypatch.setattr(items_module, "read_sequence_file", lambda path: reads.append(path) or read(path))
+    read = items_module.read_validated
+    monkeypatch.setattr(items_module, "read_validated", lambda path: reads.append(path) or read(path))
     path = tmp_path / "s.json"
     save_sequences(path, [[[2, 2, 2], [3, 3, 3]]], container=(10, 10, 10))
     first, second = make_item_source(str(path)), make_item_source(str(path), seed=1)

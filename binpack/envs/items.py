@@ -36,7 +36,7 @@ import numpy as np
 import torch
 
 from binpack.envs.cutting import check_cut_params, cut_sequence
-from binpack.envs.sequences import MAX_SIDE, read_sequence_file, validate_sequences
+from binpack.envs.sequences import MAX_SIDE, read_validated, validate_sequences
 
 WEIGHT_MODES = (None, "volume", "random")
 _BLOCK = 1024
@@ -260,6 +260,8 @@ class SequenceSet(ItemSource):
     """A finite list of sequences (explicit or loaded from a file); index i -> sequence i % len.
 
     ``container``: the container the sequences were written for (a file's own), or None.
+    ``tensors``: what :func:`~binpack.envs.sequences.validate_sequences` returned for
+    ``sequences``, where the caller has it (a file read and checked once), else None.
     """
 
     def __init__(
@@ -269,11 +271,12 @@ class SequenceSet(ItemSource):
         seed: int = 0,
         weights: str | None = None,
         container: Sequence[int] | None = None,
+        tensors: tuple | None = None,
     ) -> None:
         super().__init__(seed, weights)
         self.name = name
         self.container = None if container is None else tuple(int(v) for v in container)
-        items, lengths, file_weights = validate_sequences(sequences, name)
+        items, lengths, file_weights = tensors if tensors is not None else validate_sequences(sequences, name)
         self.items, self.lengths = items, lengths
         self.file_weights = file_weights
         self.has_weights = file_weights is not None and weights is None
@@ -307,16 +310,17 @@ _READ: dict[tuple, tuple] = {}
 
 
 def _read_once(path: Path) -> tuple:
-    """:func:`read_sequence_file` of ``path``, read again only when the file changes: an
-    evaluation builds several envs on one file (the batched pass, the latency pass, the policy's
-    probe), and reading a 2,000-sequence file takes seconds. SequenceSet never changes its input."""
+    """:func:`~binpack.envs.sequences.read_validated` of ``path``, read again only when the file
+    changes: an evaluation builds several envs on one file (the batched pass, the latency pass,
+    the policy's probe), and reading a 2,000-sequence file takes seconds. SequenceSet never
+    changes its input."""
     stat = path.stat() if path.is_file() else None
     key = (str(path.resolve()), stat.st_mtime_ns, stat.st_size) if stat else None
     if key is None:
-        return read_sequence_file(path)  # the reader names what is wrong with the path
+        return read_validated(path)  # the reader names what is wrong with the path
     if key not in _READ:
         _READ.clear()  # one file at a time: an evaluation's, not every file a process ever read
-        _READ[key] = read_sequence_file(path)
+        _READ[key] = read_validated(path)
     return _READ[key]
 
 
@@ -350,8 +354,9 @@ def make_item_source(
         path = Path(items)
         if not path.suffix:
             raise ValueError(f"unknown item source {str(items)!r}; expected one of {DATASETS} or a file path")
-        sequences, file_container = _read_once(path)
-        return SequenceSet(sequences, name=str(path), seed=seed, weights=weights, container=file_container)
+        sequences, file_container, tensors = _read_once(path)
+        return SequenceSet(sequences, name=str(path), seed=seed, weights=weights, container=file_container,
+                           tensors=tensors)
     if options:
         raise ValueError(f"item_options {sorted(options)} do not apply to explicit sequences")
     return SequenceSet(items, seed=seed, weights=weights)

@@ -50,7 +50,15 @@ def load_sequences(path: str | Path) -> list[list[list[float]]]:
 def read_sequence_file(path: str | Path) -> tuple[list[list[list[float]]], tuple[int, int, int] | None]:
     """Read a sequence file; returns its sequences and the container it names (a ``.json``
     ``container`` entry or an ``.npz`` ``container`` array), or None when it names none."""
+    sequences, container, _ = read_validated(path)
+    return sequences, container
+
+
+def read_validated(path: str | Path) -> tuple[list, tuple[int, int, int] | None, tuple]:
+    """:func:`read_sequence_file`, and the padded tensors :func:`validate_sequences` made of
+    its sequences while checking them."""
     path = Path(path)
+    check_bools = True
     container = None
     if path.suffix not in SUFFIXES:
         raise SequenceFileError(f"{path}: unknown sequence file suffix {path.suffix!r}; expected one of {SUFFIXES}")
@@ -62,7 +70,9 @@ def read_sequence_file(path: str | Path) -> tuple[list[list[list[float]]], tuple
         if path.suffix == ".pt":
             data = torch.load(path, map_location="cpu", weights_only=True)
         elif path.suffix == ".json":
-            data = json.loads(path.read_text())
+            text = path.read_text()
+            check_bools = "true" in text or "false" in text  # JSON's only way to write one
+            data = json.loads(text)
             if isinstance(data, dict):
                 if "sequences" not in data:
                     raise SequenceFileError(f"{path}: JSON object has no 'sequences' entry")
@@ -77,19 +87,21 @@ def read_sequence_file(path: str | Path) -> tuple[list[list[list[float]]], tuple
                 items, lengths = archive["items"], archive["lengths"]
                 weights = archive["weights"] if "weights" in archive else None
                 container = archive["container"].tolist() if "container" in archive else None
-            data = _unpad(items, lengths, weights, path)
+            data = _unpad(items, lengths, weights, path)  # lists of Python numbers: ints, no bools
+            check_bools = False
     except SequenceFileError:
         raise
     except Exception as error:  # any parser failure is a malformed file
         raise SequenceFileError(f"{path}: cannot read sequence file ({type(error).__name__}: {error})") from None
-    data = _to_lists(data)
+    if path.suffix == ".pt":  # a torch-saved list may hold tensors and tuples
+        data = _to_lists(data)
     if not isinstance(data, list) or len(data) == 0:
         raise SequenceFileError(f"{path}: expected a non-empty list of sequences")
     try:
-        validate_sequences(data, str(path))
+        tensors = validate_sequences(data, str(path), check_bools=check_bools)
     except ValueError as error:
         raise SequenceFileError(str(error)) from None
-    return data, _file_container(container, path)
+    return data, _file_container(container, path), tensors
 
 
 def _file_container(container, path: Path) -> tuple[int, int, int] | None:
@@ -182,10 +194,12 @@ def _bool_item(sequence) -> int | None:
     return None
 
 
-def validate_sequences(sequences, name: str = "sequences"):
-    """Check a list of sequences of [l, w, h] (or [l, w, h, weight]); return padded tensors.
+def validate_sequences(sequences, name: str = "sequences", check_bools: bool = True):
+    """Check a list of sequences of [l, w, h] (or [l, w, h, weight]); return padded tensors
+    ``(items, lengths, weights or None)``.
 
-    Raises ``ValueError`` naming the offending sequence and item.
+    Raises ``ValueError`` naming the offending sequence and item. ``check_bools=False`` skips
+    the scan for booleans among numbers, for input known to hold none (an NPZ's int arrays).
     """
     if isinstance(sequences, (str, Path)) or not hasattr(sequences, "__len__"):
         raise ValueError(f"{name}: expected a list of sequences, got {type(sequences).__name__}")
@@ -206,7 +220,7 @@ def validate_sequences(sequences, name: str = "sequences"):
                 f"{name}: sequence {s} must be a non-empty list of [l, w, h] or [l, w, h, weight] items, "
                 f"got an array of shape {array.shape}"
             )
-        flagged = _bool_item(sequence)
+        flagged = _bool_item(sequence) if check_bools else None
         if flagged is not None:
             raise ValueError(
                 f"{name}: sequence {s} item {flagged} is {list(sequence[flagged])}; sides and weights must be "
