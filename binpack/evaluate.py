@@ -233,8 +233,11 @@ def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, lat
         **decision_latency(latency_policy, single_env, latency_decisions),
     }
     if physics_check is not None:
-        check_packings, options = physics_check
-        _, aggregate = check_packings(env.container, [r.placements for r in records], **options)
+        physics, options = physics_check
+        masses = [None if r.weights is None else physics.masses_from_weights(r.weights, r.placements)
+                  for r in records]
+        _, aggregate = physics.check_packings(env.container, [r.placements for r in records],
+                                              masses=None if all(m is None for m in masses) else masses, **options)
         summary["physics"] = aggregate
     summary["wall_s"] = time.perf_counter() - start
     summary["machine"] = {"platform": platform.platform(), "torch_threads": torch.get_num_threads()}
@@ -242,8 +245,9 @@ def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, lat
 
 
 def _physics_check(physics: dict | None):
-    """``(check_packings, options)`` when the physics check is on, after checking that MuJoCo
-    imports and that the options are known (so a bad setting fails before anything is played)."""
+    """``(binpack.physics, options)`` when the physics check is on, after checking that MuJoCo
+    imports and that the options are known (so a bad setting fails before anything is played;
+    the boxes' masses come from the items' weights, where they have them, not from an option)."""
     if physics is None:
         return None
     if not hasattr(physics, "get"):
@@ -256,7 +260,7 @@ def _physics_check(physics: dict | None):
 
     options = {k: v for k, v in physics.items() if k != "enabled"}
     parameters = inspect.signature(module.check_packings).parameters
-    accepted = [name for name, p in parameters.items() if p.kind == p.KEYWORD_ONLY]
+    accepted = [name for name, p in parameters.items() if p.kind == p.KEYWORD_ONLY and name != "masses"]
     unknown = sorted(set(options) - set(accepted))
     if unknown:
         raise ValueError(f"unknown eval.physics options {unknown}; expected some of {['enabled', *accepted]}")
@@ -268,7 +272,7 @@ def _physics_check(physics: dict | None):
         module._import_mujoco()
     except ImportError as error:
         raise ValueError(f"eval.physics is on, but {error}") from None
-    return module.check_packings, options
+    return module, options
 
 
 def policy_name(spec: str) -> str:

@@ -510,6 +510,22 @@ def _packing_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence([int(seed), int(index)]).generate_state(1)[0])
 
 
+def masses_from_weights(weights: Sequence[float], placements: Sequence[Sequence[float]],
+                        config: PhysicsConfig | None = None) -> list[float]:
+    """Box masses (kg) in proportion to the item weights of the placed boxes (an env's weights
+    have no unit), scaled so that they total what ``config.density`` gives the same boxes: a
+    load-order packing is simulated with its own weight distribution at the usual mass scale.
+
+    >>> [round(m, 6) for m in masses_from_weights([1.0, 3.0, 9.0], [[0, 0, 0, 1, 1, 1], [1, 0, 0, 1, 1, 1]])]
+    [0.1, 0.3]
+    """
+    cfg = config or PhysicsConfig()
+    placed = [float(w) for w in weights[: len(placements)]]
+    volume = sum(lx * ly * lz for *_, lx, ly, lz in placements) * cfg.scale**3
+    total = cfg.density * volume
+    return [total * w / sum(placed) for w in placed]
+
+
 def check_packings(
     container: Sequence[float],
     packings: Sequence[Any],
@@ -725,7 +741,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = PhysicsConfig(**{name: getattr(args, name) for name in CONFIG_OPTIONS})
     if args.render_index is not None and args.render_index not in {r["index"] for r in records}:
         ap.exit(2, f"{ap.prog}: error: --render-index {args.render_index} is not an index in {args.placements}\n")
-    masses = [r["masses"] for r in records]
+    masses = [r["masses"] if r["masses"] is not None or r["weights"] is None
+              else masses_from_weights(r["weights"], r["placements"], cfg) for r in records]
     results, agg = check_packings(container, [r["placements"] for r in records], workers=args.workers,
                                   mode=args.mode, config=cfg, seed=args.seed, validate=False,
                                   masses=None if all(m is None for m in masses) else masses)

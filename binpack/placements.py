@@ -11,7 +11,9 @@ one JSON object per line::
 
 ``index`` (default: the record number; no two records may share one) and ``items`` (the
 sequence played: box ``k`` is item ``k`` turned, and items after the last box were left
-unplaced) are optional, and so is ``masses`` (kg per box; read by :mod:`binpack.physics`).
+unplaced) are optional, and so are ``masses`` (kg per box) and ``weights`` (the env's item
+weights, one per item, any unit: what ``binpack.evaluate`` writes when the items have weights);
+:mod:`binpack.physics` reads both.
 Blank lines are skipped; other keys are ignored. ``summary.json`` beside the file names the
 container (``{"env": {"container": ...}}``; :func:`load_container`, and
 :func:`packing_container` for a command line's ``--container``).
@@ -166,14 +168,14 @@ def _first_overlap(boxes: Sequence[Box]) -> tuple[int, int] | tuple[None, None]:
     return (int(pairs[0, 0]), int(pairs[0, 1])) if len(pairs) else (None, None)
 
 
-def _masses(masses: Any, count: int) -> list[float]:
+def _positive_numbers(values: Any, count: int | None, key: str, per: str) -> list[float]:
     if (
-        not isinstance(masses, list) or len(masses) != count
-        or any(isinstance(m, bool) or not isinstance(m, (int, float)) or not m > 0 or not math.isfinite(m)
-               for m in masses)
+        not isinstance(values, list) or count is None or len(values) != count
+        or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 or not math.isfinite(v)
+               for v in values)
     ):
-        raise ValueError("'masses' must be a list of positive numbers, one per placement")
-    return [float(m) for m in masses]
+        raise ValueError(f"'{key}' must be a list of positive numbers, one per {per}")
+    return [float(v) for v in values]
 
 
 def _records(
@@ -219,11 +221,15 @@ def _records(
             try:
                 items = _items(record["items"]) if record.get("items") is not None else None
                 boxes = validate_placements(record["placements"], cont, items, check_overlap=True)
-                masses = _masses(record["masses"], len(boxes)) if record.get("masses") is not None else None
+                masses = (_positive_numbers(record["masses"], len(boxes), "masses", "placement")
+                          if record.get("masses") is not None else None)
+                weights = (_positive_numbers(record["weights"], None if items is None else len(items), "weights",
+                                             "item (and 'items' given)")
+                           if record.get("weights") is not None else None)
             except (ValueError, TypeError) as error:
                 raise PlacementsFileError(f"{where}: {error} (index {index})") from None
             yield {"index": index, "items": items, "placements": [list(b) for b in boxes], "masses": masses,
-                   "line": lineno}
+                   "weights": weights, "line": lineno}
 
 
 def read_placements(
@@ -233,8 +239,8 @@ def read_placements(
     """Every record of a placements file, validated (:func:`validate_placements`, inside
     ``container`` when given, with item rotations and overlaps).
 
-    Each record is ``{"index", "items" (None when absent), "placements", "masses" (None when
-    absent), "line"}`` with int lists. Raises ``FileNotFoundError`` for a missing file and
+    Each record is ``{"index", "items" (None when absent), "placements", "masses" and "weights"
+    (None when absent), "line"}`` with int lists. Raises ``FileNotFoundError`` for a missing file and
     :class:`PlacementsFileError` naming the file, line and index of the first problem."""
     return list(_records(path, container))
 

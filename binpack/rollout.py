@@ -45,15 +45,19 @@ class EpisodeRecord:
     placements: list
     utilization: float
     num_items: int
+    weights: list | None = None  # the items' weights, where they have them
 
     def to_json(self) -> dict:
-        return {
+        record = {
             "index": self.index,
             "items": self.items,
             "placements": self.placements,
             "utilization": self.utilization,
             "num_items": self.num_items,
         }
+        if self.weights is not None:
+            record["weights"] = self.weights
+        return record
 
 
 def run_episodes(
@@ -98,6 +102,7 @@ def run_episodes(
                     placements=env.placed_boxes(slot),
                     utilization=float(td["utilization"][slot]),
                     num_items=int(td["num_items"][slot]),
+                    weights=env.current_weights(slot),
                 )
                 bar.update(1)
             live &= ~finished

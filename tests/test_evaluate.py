@@ -175,6 +175,22 @@ def test_the_batched_pass_runs_on_the_threads_asked_for_and_leaves_the_setting_a
         evaluate("dbl", SETTING, CUT1, num_sequences=2, progress=False, threads=0)
 
 
+def test_placements_carry_the_items_weights_for_the_physics_check(tmp_path):
+    """Load-order runs: the weights the env played with travel in placements.jsonl, one per item."""
+    from binpack.placements import read_placements
+
+    summary, records = evaluate("dbl", {**SETTING, "weights": "random", "load_order": True}, CUT1, num_sequences=3,
+                                latency_decisions=0, progress=False)
+    write_evaluation(tmp_path, summary, records)
+    read = read_placements(tmp_path / "placements.jsonl", (10, 10, 10))
+    env = PackingEnv(batch_size=1, items=str(CUT1), **SETTING, weights="random", load_order=True)
+    env.reset()
+    assert [len(r["weights"]) for r in read] == [len(r["items"]) for r in read]
+    assert read[0]["weights"] == pytest.approx(env.current_weights(0)) and read[0]["items"] == env.current_sequence(0)
+    plain, _ = evaluate("dbl", SETTING, CUT1, num_sequences=1, latency_decisions=0, progress=False)
+    assert "weights" not in _[0].to_json()
+
+
 def test_summary_records_the_policy_options():
     summary, _ = evaluate("lookahead", SETTING, CUT1, num_sequences=2, latency_decisions=0,
                           policy_options={"top_k": 2}, progress=False)

@@ -242,6 +242,31 @@ def test_cli_takes_the_container_from_the_evaluation_summary(tmp_path, recorded)
     assert json.loads(out.read_text())["container"] == (recorded or [10, 10, 10])
 
 
+def test_cli_weighs_boxes_by_the_items_weights_of_a_load_order_run(tmp_path, monkeypatch):
+    import binpack.physics as physics
+
+    seen = {}
+
+    def recording(container, packings, **options):
+        seen.update(options)
+        return [], {
+            "n_packings": 0, "n_boxes": 0, "stable_fraction": 1.0, "moved_box_fraction": 0.0,
+            "mean_displacement": 0.0, "wall_time": 0.0}
+
+    monkeypatch.setattr(physics, "check_packings", recording)
+    record = {"index": 0, "items": [[2, 2, 2], [2, 2, 2], [3, 3, 3]], "weights": [1.0, 3.0, 5.0],
+              "placements": [[0, 0, 0, 2, 2, 2], [0, 0, 2, 2, 2, 2]]}
+    path = tmp_path / "p.jsonl"
+    path.write_text(json.dumps(record) + "\n")
+    assert main([str(path), "--workers", "1"]) == 0
+    # 16 units^3 of boxes at 200 kg/m^3 and 0.1 m per unit: 3.2 kg, split 1 : 3
+    assert seen["masses"] == [pytest.approx([0.8, 2.4])]
+    record["weights"] = [1.0, -3.0, 5.0]
+    path.write_text(json.dumps(record) + "\n")
+    with pytest.raises(SystemExit):
+        main([str(path), "--workers", "1"])
+
+
 def test_cli_as_module(tmp_path):
     src = _write_jsonl(tmp_path / "p.jsonl", [SMALL], masses=[[1.0, 2.0, 3.0, 4.0, 0.5, 9.0]])
     out = tmp_path / "s.json"

@@ -275,6 +275,13 @@ class PackingEnv(EnvBase):
         length = int(self._state["length"][index])
         return self._state["items"][index, :length].tolist()
 
+    def current_weights(self, index: int = 0) -> list[float] | None:
+        """The weights of :meth:`current_sequence`'s items, or None when the items have none."""
+        if not self.source.weighted:
+            return None
+        length = int(self._state["length"][index])
+        return self._state["weights"][index, :length].tolist()
+
     def get_state(self) -> TensorDict:
         """A copy of every slot's full state, the hidden item sequences included: what
         :meth:`set_state` takes (e.g. rows of it repeated, to play several actions on from one state)."""
