@@ -187,8 +187,8 @@ def test_placements_carry_the_items_weights_for_the_physics_check(tmp_path):
     env.reset()
     assert [len(r["weights"]) for r in read] == [len(r["items"]) for r in read]
     assert read[0]["weights"] == pytest.approx(env.current_weights(0)) and read[0]["items"] == env.current_sequence(0)
-    plain, _ = evaluate("dbl", SETTING, CUT1, num_sequences=1, latency_decisions=0, progress=False)
-    assert "weights" not in _[0].to_json()
+    _, unweighted = evaluate("dbl", SETTING, CUT1, num_sequences=1, latency_decisions=0, progress=False)
+    assert "weights" not in unweighted[0].to_json()
 
 
 def test_summary_records_the_policy_options():
