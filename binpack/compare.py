@@ -4,7 +4,8 @@
 evaluates each (dataset, policy) on the dataset's test file through
 :func:`binpack.evaluate.evaluate` (one folder each under ``runs_dir``; a folder whose
 ``summary.json`` is the same evaluation, :func:`same_run`, is reused, so an interrupted
-comparison resumes), then writes to ``out``:
+comparison resumes), then writes to ``out`` (default: ``runs_dir``; the report's tables are
+``out=experiments/results/<setting>``, so a trial comparison never replaces them):
 ``table.md`` (mean #items / utilisation / decision ms p99, the published figures beside) and
 ``summaries.json``.
 

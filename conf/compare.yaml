@@ -16,7 +16,7 @@ eval:
   progress: false
   threads: null         # torch threads of the batched passes (null: all cores)
 runs_dir: outputs/compare/${setting}   # one evaluate folder per (dataset, policy); reused when complete
-out: experiments/results/${setting}     # the table and the collected summaries
+out: ${runs_dir}                        # the table and the collected summaries (the report's: out=experiments/results/<setting>)
 
 hydra:
   run:
