@@ -75,6 +75,8 @@ TRAINING = [
     ("scale_ppo categorical (PPO, 4 epochs over 8,192-frame batches)", ["+experiment=scale_ppo", "agent=categorical"],
      0.5),
     ("Table II defaults (grid, DDPM T=100, 16 envs, batch 64, replay ratio 4)", [], 0.05),
+    ("scale_small (less compute per frame: 32 candidates, critic width 32, a 2-step training chain, batch 512)",
+     ["+experiment=scale_small"], 1.0),
 ]
 
 

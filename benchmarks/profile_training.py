@@ -14,10 +14,16 @@ profiles the last one with cProfile (the top entries by own time):
 
 Three more variants are not trained anywhere, only timed: ``narrow critic`` (critic width 32),
 ``batch 512`` (the same replay ratio in half the updates) and ``collection only`` (a replay
-ratio so small that no update is made: what collecting alone costs). ``--only`` times the named variants;
-``--no-profile`` times ``tuned`` without cProfile too.
+ratio so small that no update is made: what collecting alone costs). Then ``small``
+(``+experiment=scale_small``: 32 candidates, critic width 32, a 2-step training chain, batch
+512) and three steps further from it, each trained in experiments/README.md ("Less compute
+per frame"). ``--only`` times the named variants; ``--no-profile`` times ``tuned`` without
+cProfile too.
 
     python benchmarks/profile_training.py --out benchmarks/results/profile.json
+    python benchmarks/profile_training.py --no-profile --frames 102400 --only tuned small \
+        "small, encoder (8, 16)" "small, encoder (8, 16), embedding 64" "small, 512 envs, batch 1024" \
+        --out benchmarks/results/profile-small.json
 """
 
 from __future__ import annotations
@@ -43,6 +49,10 @@ VARIANTS = {
     "batch 512": ["optim.batch_size=512"],
     "collection only": ["optim.replay_ratio=0.0001"],
 }
+SMALL = ["+experiment=scale_small"]  # in place of scale_diffusion
+VARIANTS.update({"small": SMALL, "small, encoder (8, 16)": [*SMALL, "agent.channels=[8,16]"],
+                 "small, encoder (8, 16), embedding 64": [*SMALL, "agent.channels=[8,16]", "agent.embedding=64"],
+                 "small, 512 envs, batch 1024": [*SMALL, "collector.envs=512", "optim.batch_size=1024"]})
 
 
 def run(frames: int, overrides: list[str], profile: bool) -> dict:
@@ -51,10 +61,11 @@ def run(frames: int, overrides: list[str], profile: bool) -> dict:
     from binpack.train import train
 
     with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base="1.3"):
-        cfg = compose("train", overrides=["+experiment=scale_diffusion", "env=rs", "logger.wandb=false",
+        experiment = [o for o in overrides if o.startswith("+experiment=")] or ["+experiment=scale_diffusion"]
+        cfg = compose("train", overrides=[*experiment, "env=rs", "logger.wandb=false",
                                           "progress_bar=false", "threads=2", "validation.every_frames=1000000000",
                                           "validation.num_sequences=10", f"collector.total_frames={frames}",
-                                          *overrides])
+                                          *[o for o in overrides if o not in experiment]])
     profiler = cProfile.Profile() if profile else None
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()

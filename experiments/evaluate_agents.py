@@ -65,6 +65,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--only", nargs="*")
     parser.add_argument("--num", type=int, default=2000)
+    parser.add_argument("--threads", type=int, default=None, help="torch threads of the batched pass (default: all)")
     parser.add_argument("--variants", nargs="*", choices=list(VARIANTS),
                         help="default: every variant that applies to the agent (the weighted searches to PPO agents)")
     args = parser.parse_args()
@@ -106,7 +107,8 @@ def main() -> None:
                         raise SystemExit(f"{name}: {label} needs {evaluated} (experiments/afterstate_fit.py)")
                     continue
             summary, records = evaluate(str(evaluated), env, preset["test_file"], num_sequences=args.num,
-                                        latency_decisions=300, policy_options=options, progress=False)
+                                        latency_decisions=300, policy_options=options, progress=False,
+                                        threads=args.threads)
             write_evaluation(ROOT / "outputs" / "agent-eval" / name / label.replace(" ", "_"), summary, records)
             results["variants"][label] = {k: summary[k] for k in (
                 "utilization_mean", "utilization_std", "items_mean", "decision_ms_p50", "decision_ms_p99",

@@ -260,7 +260,19 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
     "zhao2-rs-ppo-diffusion-distil10": "2 orientations, RS, the distillation at 10 times the teacher's weight; stopped "
                                        "at 115k (100k: 61.3%)",
 }
-SEEDS = ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")
+SEEDS = {"RS seeds 0-2": ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")}
+LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (RS, paper setting)
+    "paper-rs": "`scale_diffusion` (shipped), seed 0",
+    "paper-rs-seed1": "`scale_diffusion`, seed 1",
+    "paper-rs-seed2": "`scale_diffusion`, seed 2",
+    "paper-rs-small": "`scale_small`, seed 0",
+    "paper-rs-seed1-small": "`scale_small`, seed 1",
+    "paper-rs-seed2-small": "`scale_small`, seed 2",
+    "paper-rs-seed1-small-ch8": "`scale_small`, encoder widths (8, 16), seed 1",
+    "paper-rs-seed1-tiny": "`scale_small`, encoder widths (8, 16) and a 64-wide embedding, seed 1",
+    "paper-rs-seed1-small-fast": "`scale_small`, 512 envs per batch and batch 1024, seed 1",
+}
+SMALL_SEEDS = {**SEEDS, "`scale_small` seeds 0-2": ("paper-rs-small", "paper-rs-seed1-small", "paper-rs-seed2-small")}
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
 ZHAO_CHECKPOINTS = (0, 200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_200_000, 2_400_000)
 
@@ -279,14 +291,14 @@ def frames_label(frames: int) -> str:
     return f"{frames // 1000}k" if frames < 1_000_000 else f"{frames / 1e6:.1f}M"
 
 
-def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...], seeds: tuple[str, ...] = (),
-                       seed_frames: int = 600_000) -> str:
+def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...],
+                       seeds: dict[str, tuple[str, ...]] | None = None, seed_frames: int = 600_000) -> str:
     """Validation utilisation (200 generated sequences, seed 7777) of ``runs`` at the same frame
-    counts, the spread of the ``seeds`` runs at ``seed_frames``, and each run's test result."""
+    counts, each run's test result, and for each group of ``seeds`` ({label: runs}) the spread of
+    its runs at ``seed_frames``."""
     head = " | ".join(frames_label(f) for f in checkpoints)
     lines = [f"| run | varies | validation at {head} | test (best.pt, frames when saved) |",
              "|---|---|" + "---|" * len(checkpoints) + "---|"]
-    at_seed_frames = []
     for run, varies in runs.items():
         values = [validation_at(run, f) for f in checkpoints]
         if all(v is None for v in values):
@@ -297,17 +309,15 @@ def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...], seeds
         tested = f"{100 * test['utilization_mean']:.1f}% ({frames / 1e6:.1f}M)" if test else "–"
         lines.append(f"| `{run}` | {varies} | " + " | ".join("–" if v is None else f"{100 * v:.1f}%" for v in values)
                      + f" | {tested} |")
-        at_seed = validation_at(run, seed_frames) if run in seeds else None
-        if at_seed is not None:
-            at_seed_frames.append(100 * at_seed)
-    if len(at_seed_frames) > 1:
+    for label, group in (seeds or {}).items():
+        at_seed_frames = [100 * v for v in (validation_at(run, seed_frames) for run in group) if v is not None]
+        if len(at_seed_frames) < 2:
+            continue
         mean = sum(at_seed_frames) / len(at_seed_frames)
         spread = (sum((v - mean) ** 2 for v in at_seed_frames) / (len(at_seed_frames) - 1)) ** 0.5
-        column = checkpoints.index(seed_frames)
         cells = [""] * len(checkpoints)
-        cells[column] = f"{mean:.1f}% ± {spread:.1f}"
-        lines.append(f"| RS seeds 0-{len(at_seed_frames) - 1} | mean ± std at {frames_label(seed_frames)} | "
-                     + " | ".join(cells) + " | |")
+        cells[checkpoints.index(seed_frames)] = f"{mean:.1f}% ± {spread:.1f}"
+        lines.append(f"| {label} | mean ± std at {frames_label(seed_frames)} | " + " | ".join(cells) + " | |")
     return "\n".join(lines) + "\n"
 
 
@@ -359,6 +369,7 @@ def main() -> None:
     physics = RESULTS / "physics" / "table.md"
     tables = [("paper", paper_table()), ("zhao", zhao_table()),
               ("equal_frames", equal_frames_table(EQUAL_FRAMES, CHECKPOINTS, SEEDS)),
+              ("learner_size", equal_frames_table(LEARNER_SIZE, CHECKPOINTS, SMALL_SEEDS)),
               ("zhao_pilots", equal_frames_table(ZHAO_PILOTS, ZHAO_CHECKPOINTS))]
     if physics.exists():
         tables.append(("physics", physics.read_text()))

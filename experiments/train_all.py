@@ -39,7 +39,10 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-cut2-ppo-diffusion": 1_400_000, "zhao2-rs-ppo-diffusion": 1_400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000,
           "zhao-cut2-ppo-diffusion-anneal": 2_600_000, "zhao2-rs-ppo-diffusion-restart": 2_200_000,
-          "paper-rs-seed1-bf16": 600_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000,
+          "paper-rs-seed1-bf16": 600_000, "paper-rs-seed1-small": 600_000,
+          "paper-rs-seed2-small": 600_000, "paper-rs-small": 2_400_000, "paper-rs-seed1-small-ch8": 600_000,
+          "paper-rs-seed1-tiny": 600_000, "paper-rs-seed1-small-fast": 600_000,
+          "paper-rs-small-long": 4_400_000, "zhao2-cut1-ppo-diffusion-wide": 1_200_000,
           "zhao-cut2-ppo-diffusion-schedule": 2_800_000, "zhao-cut2-ppo-diffusion-anneal-seed1": 2_600_000,
           "zhao2-cut1-ppo-diffusion-transfer": 800_000, "zhao2-cut2-ppo-diffusion-transfer": 600_000,
           "zhao2-rs-ppo-diffusion-transfer": 500_000, "zhao-cut2-ppo-diffusion-finetune": 500_000,
@@ -59,7 +62,9 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
 # parent's), with the parent's overrides and a longer budget, plus their own
 FORKS = {"zhao-cut2-ppo-diffusion-anneal": ("zhao-cut2-ppo-diffusion", ["optim.anneal_from_frames=2000000"]),
          # RS was still rising when its rates reached 0: a warm restart, annealed again over 800,000 frames
-         "zhao2-rs-ppo-diffusion-restart": ("zhao2-rs-ppo-diffusion", ["optim.anneal_from_frames=1400000"])}
+         "zhao2-rs-ppo-diffusion-restart": ("zhao2-rs-ppo-diffusion", ["optim.anneal_from_frames=1400000"]),
+         # scale_small continued to the frames it sees in the wall time of the shipped run's 2.4M
+         "paper-rs-small-long": ("paper-rs-small", [])}
 # the frame from which a run's learning rates decay linearly to 0 at its budget
 ANNEAL_FROM = {"zhao2-rs-ppo-diffusion": 1_000_000, "zhao2-cut1-ppo-diffusion": 1_581_056,
                "zhao2-cut2-ppo-diffusion": 1_000_000}
@@ -77,6 +82,17 @@ def runs() -> dict[str, list[str]]:
         table[f"paper-rs-seed{seed}"] = [*diffusion, "env=rs", *SETTINGS["paper"], f"seed={seed}"]
     # the learner in bfloat16, against paper-rs-seed1 (same seed, float32)
     table["paper-rs-seed1-bf16"] = [*table["paper-rs-seed1"], "precision=bfloat16"]
+    # less compute per frame (conf/experiment/scale_small.yaml), against paper-rs-seed1/-seed2 and
+    # paper-rs from the same seeds
+    small = ["+experiment=scale_small", "agent=diffusion", "env=rs", *SETTINGS["paper"]]
+    table["paper-rs-small"] = small
+    for seed in (1, 2):
+        table[f"paper-rs-seed{seed}-small"] = [*small, f"seed={seed}"]
+    # smaller still: encoder widths (8, 16) instead of (16, 32); also a 64-wide state embedding
+    table["paper-rs-seed1-small-ch8"] = [*small, "seed=1", "agent.channels=[8,16]"]
+    table["paper-rs-seed1-tiny"] = [*small, "seed=1", "agent.channels=[8,16]", "agent.embedding=64"]
+    # the same networks, fewer and larger steps: 512 envs per batch, batch 1024 (the same replay ratio)
+    table["paper-rs-seed1-small-fast"] = [*small, "seed=1", "collector.envs=512", "optim.batch_size=1024"]
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
