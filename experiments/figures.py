@@ -110,7 +110,7 @@ PAPER_RUNS = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
               ("diffusion, seed 1", "paper-{d}-seed1", "tab:blue", ":"),
               ("diffusion, seed 2", "paper-{d}-seed2", "tab:blue", "--"),
               ("diffusion, seed 1, bfloat16 learner", "paper-{d}-seed1-bf16", "tab:brown", ":"),
-              ("diffusion, scale_small (less compute per frame)", "paper-{d}-small", "tab:gray", "-"),
+              ("diffusion, scale_small (less compute per frame), to 4.4M", "paper-{d}-small-long", "tab:gray", "-"),
               ("categorical", "categorical-paper-{d}", "tab:orange", "-"),
               ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-"),
               ("diffusion, PPO", "ppo-diffusion-paper-{d}", "tab:olive", "-")]

@@ -266,6 +266,7 @@ LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (
     "paper-rs-seed1": "`scale_diffusion`, seed 1",
     "paper-rs-seed2": "`scale_diffusion`, seed 2",
     "paper-rs-small": "`scale_small`, seed 0",
+    "paper-rs-small-long": "`scale_small`, seed 0, continued to 4.4M frames (best at 3.6M)",
     "paper-rs-seed1-small": "`scale_small`, seed 1",
     "paper-rs-seed2-small": "`scale_small`, seed 2",
     "paper-rs-seed1-small-ch8": "`scale_small`, encoder widths (8, 16), seed 1",
