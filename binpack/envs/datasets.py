@@ -24,8 +24,7 @@ import torch
 
 from binpack.envs.items import DATASETS, make_item_source
 from binpack.envs.sequences import SUFFIXES, save_sequences
-
-BENCHMARK_CONTAINER = [10, 10, 10]
+from binpack.placements import DEFAULT_CONTAINER
 
 
 def generate_sequences(dataset: str, num: int, seed: int, container: Sequence[int] = (10, 10, 10)) -> list:
@@ -41,7 +40,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     parser.add_argument("--num", type=int, default=2000, help="sequences per dataset")
     parser.add_argument("--seed", type=int, default=2021)
     parser.add_argument("--datasets", nargs="+", default=["rs", "cut1", "cut2"])
-    parser.add_argument("--container", type=int, nargs=3, default=BENCHMARK_CONTAINER)
+    parser.add_argument("--container", type=int, nargs=3, default=list(DEFAULT_CONTAINER))
     parser.add_argument("--format", choices=[s.lstrip(".") for s in SUFFIXES], default="npz")
     args = parser.parse_args(argv)
     # checked before any file is written (argparse's error: one line and status 2)
@@ -53,8 +52,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     if unknown:
         parser.error(f"unknown datasets {unknown}; expected some of {list(DATASETS)}")
     published = args.format == "pt"  # Zhao et al.'s format names no container: the benchmark's
-    if published and args.container != BENCHMARK_CONTAINER:
-        parser.error(f"--format pt holds item sizes only, for the {BENCHMARK_CONTAINER} benchmark container; "
+    if published and tuple(args.container) != DEFAULT_CONTAINER:
+        parser.error(f"--format pt holds item sizes only, for the {list(DEFAULT_CONTAINER)} benchmark container; "
                      f"write npz or json for --container {args.container}")
     for dataset in args.datasets:
         sequences = generate_sequences(dataset, args.num, args.seed, args.container)
