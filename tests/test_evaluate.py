@@ -205,10 +205,7 @@ def test_too_many_sequences_requested_fails():
 def test_run_episodes_never_plays_a_sequence_of_a_file_twice(tmp_path):
     """The env cycles a file (for training); a library rollout past its end used to replay its
     first sequences as if they were new ones."""
-    from binpack.envs import PackingEnv
     from binpack.envs.sequences import save_sequences
-    from binpack.heuristics import make_heuristic
-    from binpack.rollout import run_episodes
 
     path = tmp_path / "three.json"
     save_sequences(path, [[[2, 2, 2]], [[3, 3, 3]], [[4, 4, 4]]])
