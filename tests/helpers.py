@@ -1,6 +1,14 @@
 """Checks shared by several test modules."""
 
+import atexit
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import torch
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def logits_made_by(module, batch) -> bool:
@@ -11,3 +19,63 @@ def logits_made_by(module, batch) -> bool:
     with torch.no_grad():
         expected = module(observation.clone())["logits"]
     return torch.allclose(batch["logits"].reshape(expected.shape), expected, rtol=1e-4, atol=1e-4)
+
+
+_server: "subprocess.Popen | None" = None
+
+
+def _message(server: "subprocess.Popen", timeout: float | None) -> dict | None:
+    """The server's next JSON line, or None when ``timeout`` seconds pass first."""
+    import json
+    import select
+    import time
+
+    deadline = None if timeout is None else time.monotonic() + timeout
+    line = b""
+    while not line.endswith(b"\n"):
+        left = None if deadline is None else max(deadline - time.monotonic(), 0.0)
+        if not select.select([server.stdout], [], [], left)[0]:
+            return None
+        chunk = os.read(server.stdout.fileno(), 1)
+        if not chunk:
+            raise RuntimeError(f"the test fork server ended (status {server.wait()})")
+        line += chunk
+    return json.loads(line)
+
+
+def _fork_server() -> "subprocess.Popen":
+    global _server
+    if _server is None or _server.poll() is not None:
+        _server = subprocess.Popen([sys.executable, str(Path(__file__).with_name("forkserver.py"))],
+                                   stdin=subprocess.PIPE, stdout=subprocess.PIPE, cwd=ROOT, bufsize=0)
+        atexit.register(_server.stdin.close)
+        assert _message(_server, 300) == {"ready": True}
+    return _server
+
+
+def run_python(args: list[str], *, cwd=ROOT, env: dict | None = None, timeout: float | None = None
+               ) -> subprocess.CompletedProcess:
+    """``subprocess.run([sys.executable, *args], capture_output=True, text=True, cwd=cwd, env=env,
+    timeout=timeout)`` for ``args`` = ``["-m", module, ...]`` or ``[script, ...]``, run as a child of
+    a process that has already imported the package (tests/forkserver.py): the same command line,
+    output, exit status and TimeoutExpired, without its seconds of imports."""
+    import json
+    import signal
+    import tempfile
+
+    server = _fork_server()
+    with tempfile.TemporaryDirectory() as folder:
+        out, err = Path(folder, "stdout"), Path(folder, "stderr")
+        request = {"argv": [str(a) for a in args], "cwd": str(cwd), "env": dict(os.environ if env is None else env),
+                   "stdout": str(out), "stderr": str(err)}
+        server.stdin.write((json.dumps(request) + "\n").encode())
+        pid = _message(server, 60)["pid"]
+        answer = _message(server, timeout)
+        if answer is None:
+            os.kill(pid, signal.SIGKILL)
+            _message(server, None)
+        command = [sys.executable, *request["argv"]]
+        stdout, stderr = (p.read_text(errors="replace") if p.exists() else "" for p in (out, err))
+    if answer is None:
+        raise subprocess.TimeoutExpired(command, timeout, output=stdout, stderr=stderr)
+    return subprocess.CompletedProcess(command, answer["returncode"], stdout, stderr)

@@ -1,17 +1,16 @@
 """``make demo`` with a tiny budget: the comparison table, the render and a short training run."""
 
-import subprocess
-import sys
-
 import pytest
+
+from helpers import run_python
 
 
 @pytest.mark.slow
 def test_demo_shows_the_agent_against_heuristics_a_render_and_training(tmp_path):
-    result = subprocess.run(
-        [sys.executable, "-m", "binpack.demo", "--sequences", "4", "--frames", "4096", "collector.envs=32",
+    result = run_python(
+        ["-m", "binpack.demo", "--sequences", "4", "--frames", "4096", "collector.envs=32",
          "validation.num_sequences=4", "progress_bar=false", "threads=1"],
-        capture_output=True, text=True, cwd=tmp_path, timeout=600,
+        cwd=tmp_path, timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
     out = result.stdout

@@ -11,6 +11,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from helpers import run_python
+
 from binpack.envs import PackingEnv
 from binpack.envs.geometry import oriented_sizes
 from binpack.evaluate import evaluate, write_evaluation
@@ -132,10 +134,9 @@ def test_an_interruption_among_the_renames_leaves_no_summary(tmp_path, monkeypat
     ],
 )
 def test_cli_rejects_bad_input_clearly(tmp_path, overrides, message):
-    result = subprocess.run(
-        [sys.executable, "-m", "binpack.evaluate", f"eval.out={tmp_path / 'out'}", "eval.num_sequences=3",
+    result = run_python(
+        ["-m", "binpack.evaluate", f"eval.out={tmp_path / 'out'}", "eval.num_sequences=3",
          "eval.progress=false", *overrides],
-        capture_output=True, text=True, cwd=ROOT,
     )
     assert result.returncode != 0
     assert message in result.stderr + result.stdout
@@ -145,21 +146,20 @@ def test_cli_rejects_bad_input_clearly(tmp_path, overrides, message):
 def test_cli_malformed_file_fails_clearly(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("[[[2, 2]]]")
-    result = subprocess.run(
-        [sys.executable, "-m", "binpack.evaluate", f"data.path={bad}", f"eval.out={tmp_path / 'out'}",
+    result = run_python(
+        ["-m", "binpack.evaluate", f"data.path={bad}", f"eval.out={tmp_path / 'out'}",
          "eval.num_sequences=1", "eval.progress=false"],
-        capture_output=True, text=True, cwd=ROOT,
     )
     assert result.returncode == 2 and "must be a non-empty list" in result.stderr
 
 
 def test_cli_end_to_end(tmp_path):
     out = tmp_path / "eval"
-    result = subprocess.run(
-        [sys.executable, "-m", "binpack.evaluate", "policy=dbl", "env=cut2", "env.orientations=1",
+    result = run_python(
+        ["-m", "binpack.evaluate", "policy=dbl", "env=cut2", "env.orientations=1",
          "env.support=zhao", f"eval.out={out}", "eval.num_sequences=6", "eval.latency_decisions=10",
          "eval.progress=false"],
-        capture_output=True, text=True, cwd=tmp_path,
+        cwd=tmp_path,
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
@@ -220,10 +220,9 @@ def test_run_episodes_never_plays_a_sequence_of_a_file_twice(tmp_path):
 @pytest.mark.parametrize("switch", [["eval.physics=true"], ["eval.physics.enabled=true", "eval.physics.workers=1"]])
 def test_cli_physics_switch_adds_the_stability_check(tmp_path, switch):
     pytest.importorskip("mujoco")
-    result = subprocess.run(
-        [sys.executable, "-m", "binpack.evaluate", "policy=dbl", f"eval.out={tmp_path / 'out'}", "eval.num_sequences=2",
+    result = run_python(
+        ["-m", "binpack.evaluate", "policy=dbl", f"eval.out={tmp_path / 'out'}", "eval.num_sequences=2",
          "eval.latency_decisions=5", "eval.progress=false", *switch],
-        capture_output=True, text=True, cwd=ROOT,
     )
     assert result.returncode == 0, result.stderr[-2000:]
     physics = json.loads((tmp_path / "out" / "summary.json").read_text())["physics"]

@@ -9,11 +9,11 @@ wandb writes an offline run's config only into its transaction log,
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from helpers import run_python
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = [
@@ -29,8 +29,7 @@ def train(cwd: Path, *overrides, timeout=240):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     flags = [o for o in overrides if o.startswith("-")]  # Hydra's -m comes before the overrides
     overrides = [o for o in overrides if not o.startswith("-")]
-    return subprocess.run([sys.executable, "-m", "binpack.train", *flags, *TINY, *overrides], capture_output=True,
-                          text=True, cwd=cwd, env=env, timeout=timeout)
+    return run_python(["-m", "binpack.train", *flags, *TINY, *overrides], cwd=cwd, env=env, timeout=timeout)
 
 
 def wandb_records(path: Path):

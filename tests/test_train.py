@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import torch
 
-from helpers import logits_made_by
+from helpers import logits_made_by, run_python
 
 from binpack.checkpoint import CheckpointError, load_checkpoint
 from binpack.envs import PackingEnv
@@ -42,10 +42,7 @@ def experiment_script(name: str):
 
 
 def train(run_dir, *overrides, timeout=300):
-    return subprocess.run(
-        [sys.executable, "-m", "binpack.train", f"hydra.run.dir={run_dir}", *TINY, *overrides],
-        capture_output=True, text=True, cwd=ROOT, timeout=timeout,
-    )
+    return run_python(["-m", "binpack.train", f"hydra.run.dir={run_dir}", *TINY, *overrides], timeout=timeout)
 
 
 @pytest.mark.slow
@@ -58,11 +55,9 @@ def test_tiny_training_run_writes_a_checkpoint_that_round_trips_and_resumes(tmp_
     assert "validation utilisation" in (run / "train.log").read_text()  # progress goes through logging
     first = json.loads((run / "progress.json").read_text())
     assert first["frames"] >= 256
-    evaluation = subprocess.run(
-        [sys.executable, "-m", "binpack.evaluate", f"policy={run / 'final.pt'}", "env=cut1", "eval.num_sequences=5",
-         "eval.latency_decisions=5", "eval.progress=false", f"eval.out={tmp_path / 'eval'}"],
-        capture_output=True, text=True, cwd=ROOT, timeout=300,
-    )
+    evaluation = run_python(
+        ["-m", "binpack.evaluate", f"policy={run / 'final.pt'}", "env=cut1", "eval.num_sequences=5",
+         "eval.latency_decisions=5", "eval.progress=false", f"eval.out={tmp_path / 'eval'}"], timeout=300)
     assert evaluation.returncode == 0, evaluation.stderr[-3000:]
     summary = json.loads((tmp_path / "eval" / "summary.json").read_text())
     assert summary["num_sequences"] == 5
@@ -111,7 +106,7 @@ def test_a_killed_run_has_a_recent_checkpoint_and_resumes_deterministically(tmp_
     slow = [*ZHAO, "agent=categorical", "collector.total_frames=100000", "checkpoint.every_updates=1000000",
             "checkpoint.every_minutes=0.001", "validation.every_frames=1000000"]
     with pytest.raises(subprocess.TimeoutExpired):
-        train(run, *slow, timeout=25)
+        train(run, *slow, timeout=15)
     frames = load_checkpoint(run / "checkpoint.pt")["progress"]["frames"]
     assert 0 < frames < 100000
     copies = []
@@ -242,8 +237,8 @@ def test_a_bad_count_exits_2_before_the_run_folder_is_made(tmp_path):
 
 @pytest.mark.slow
 def test_a_multiruns_job_refuses_an_added_key_by_name(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "binpack.train", "-m", *TINY, "+env.orientation=1,2",
-                             f"hydra.sweep.dir={tmp_path / 'sweep'}"], capture_output=True, text=True, cwd=ROOT)
+    result = run_python(["-m", "binpack.train", "-m", *TINY, "+env.orientation=1,2",
+                         f"hydra.sweep.dir={tmp_path / 'sweep'}"])
     assert result.returncode == 2 and "+env.orientation=1: the config has no key 'env.orientation'" in result.stderr
     assert not list((tmp_path / "sweep").rglob("checkpoint.pt"))
 
@@ -771,10 +766,10 @@ def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_
     save_checkpoint(source, env_config=run_config(cfg, probe), agent=agent_config(cfg),
                     config=OmegaConf.to_container(cfg, resolve=True), actor=actor, critic=critic)
     out = tmp_path / "fitted.pt"
-    command = [sys.executable, "experiments/afterstate_fit.py", "--checkpoint", str(source), "--out", str(out),
+    command = ["experiments/afterstate_fit.py", "--checkpoint", str(source), "--out", str(out),
                "--states", "60", "--batch", "20", "--top-k", "3", "--probes", "2", "--epochs", "1",
                "--targets", targets]
-    first = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    first = run_python(command, timeout=300)
     assert first.returncode == 0, first.stderr[-3000:]
     fit = load_checkpoint(out)["afterstate"]["fit"]
     assert fit["states"] == 60 and 0 < fit["afterstates"] <= 180 and "held_out_within_state_r2" in fit
@@ -785,7 +780,7 @@ def test_afterstate_fit_writes_a_checkpoint_whose_search_uses_it_and_reuses_its_
     chosen = search(td.clone())["action"]
     assert td["action_mask"].gather(1, chosen.unsqueeze(1)).all()
     targets = torch.load(out.with_suffix(".targets.pt"), weights_only=True)["targets"]
-    second = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    second = run_python(command, timeout=300)
     assert second.returncode == 0, second.stderr[-3000:]
     assert json.loads(second.stdout)["collect_s"] < 1.0
     assert torch.equal(torch.load(out.with_suffix(".targets.pt"), weights_only=True)["targets"], targets)
@@ -812,10 +807,10 @@ def test_afterstate_fit_extends_a_kept_collection_and_joins_copies_into_an_ensem
                         config=OmegaConf.to_container(cfg, resolve=True), actor=actor, critic=critic)
 
     def fit(name, states, *extra, source=sources[0]):
-        command = [sys.executable, "experiments/afterstate_fit.py", "--checkpoint", str(source), "--out",
+        command = ["experiments/afterstate_fit.py", "--checkpoint", str(source), "--out",
                    str(tmp_path / f"{name}.pt"), "--states", str(states), "--batch", "20", "--top-k", "3",
                    "--probes", "2", "--epochs", "1", *extra]
-        return subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+        return run_python(command, timeout=300)
 
     for name, states, extra in (("fresh", 60, ()), ("short", 30, ()), ("long", 60, ("--extend", "short.targets.pt")),
                                 ("rollout", 60, ("--targets", "rollout", "--horizon", "0"))):
@@ -836,9 +831,9 @@ def test_afterstate_fit_extends_a_kept_collection_and_joins_copies_into_an_ensem
 
     ensemble = experiment_script("afterstate_ensemble")
     out = tmp_path / "joined.pt"
-    command = [sys.executable, "experiments/afterstate_ensemble.py", "--members", str(tmp_path / "fresh.pt"),
+    command = ["experiments/afterstate_ensemble.py", "--members", str(tmp_path / "fresh.pt"),
                str(tmp_path / "rollout.pt"), "--out", str(out)]
-    done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    done = run_python(command, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     payload = load_checkpoint(out)
     assert [m["targets"] for m in payload["afterstate"]["fit"]["members"]] == ["critic", "rollout"]
@@ -852,7 +847,7 @@ def test_afterstate_fit_extends_a_kept_collection_and_joins_copies_into_an_ensem
     # an ensemble among the members adds its own members: the copy's mean weighs every network alike
     nested = tmp_path / "nested.pt"
     command[command.index(str(tmp_path / "fresh.pt")):] = [str(out), str(tmp_path / "fresh.pt"), "--out", str(nested)]
-    done = subprocess.run(command, capture_output=True, text=True, cwd=ROOT, timeout=300)
+    done = run_python(command, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     payload = load_checkpoint(nested)
     assert [m["targets"] for m in payload["afterstate"]["fit"]["members"]] == ["critic", "rollout", "critic"]
