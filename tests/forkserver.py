@@ -39,7 +39,7 @@ def _run_child(request: dict) -> None:
         os.close(target)
     sys.stdin = open(0, closefd=False)
     sys.stdout = open(1, "w", closefd=False)
-    sys.stderr = open(2, "w", closefd=False)
+    sys.stderr = open(2, "w", buffering=1, errors="backslashreplace", closefd=False)  # line-buffered, as Python's own stderr
     argv = request["argv"]
     code = 0
     try:
