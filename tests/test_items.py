@@ -128,6 +128,8 @@ def test_weights_column_is_read(tmp_path):
     [
         ("[]", "no sequences|non-empty"),
         ('{"other": 1}', "no 'sequences'"),
+        ('{"sequences": [[[2, 2, 2]]], "weights": [[1.5]]}', r"unknown JSON entries \['weights'\]; a file holds "
+                                                          r"'sequences' \(an item's weight is its fourth column\)"),
         ("[[[2, 2]]]", "must be a non-empty list"),
         ("[[[2, 0, 2]]]", "positive integers"),
         ("[[[2, 2.5, 2]]]", "positive integers"),
@@ -154,6 +156,10 @@ def test_a_file_named_npz_that_is_no_npz_archive_says_so(tmp_path, content):
         load_sequences(path)
 
 
+PADDED = np.full((2, 3, 3), 2)  # sequences of 3 and 2 items
+PADDED[1, 2] = 0
+
+
 @pytest.mark.parametrize(
     "arrays, message",
     [
@@ -163,12 +169,15 @@ def test_a_file_named_npz_that_is_no_npz_archive_says_so(tmp_path, content):
         ({"weights": np.ones((2, 3), bool)}, r"'weights' .* got bool of shape \(2, 3\)"),
         ({"lengths": np.array([1.5, 2.0])}, "NPZ 'lengths' must be integers, got float64"),
         ({"lengths": np.array([True, True])}, "NPZ 'lengths' must be integers, got bool"),
-        ({"items": np.ones((2, 3, 3), bool)}, r"items of type bool"),
+        ({"items": PADDED.astype(bool)}, r"items of type bool"),
+        # used to be cut off without a word
+        ({"lengths": np.array([3, 1])}, r"NPZ sequence 1 has nonzero items past its length 1 \(the padding must be "
+                                        r"zeros: are its 'lengths' right\?\)"),
     ],
 )
 def test_malformed_npz_arrays_are_named(tmp_path, arrays, message):
     path = tmp_path / "bad.npz"
-    np.savez(path, **{"items": np.full((2, 3, 3), 2), "lengths": np.array([3, 2]), **arrays})
+    np.savez(path, **{"items": PADDED, "lengths": np.array([3, 2]), **arrays})
     with pytest.raises(SequenceFileError, match=message):
         load_sequences(path)
 

@@ -6,7 +6,7 @@ Formats (chosen by suffix):
   sequences, each a list of ``[l, w, h]`` integer lists.
 * ``.json``: ``{"container": [L, W, H], "sequences": [[[l, w, h], ...], ...]}`` (a bare list
   of sequences is read too); a fourth column, when present, is the item weight.
-* ``.npz``: ``items`` (S, max_len, 3) int, zero-padded; ``lengths`` (S,); optional
+* ``.npz``: ``items`` (S, max_len, 3) int, zero-padded (other padding is refused); ``lengths`` (S,); optional
   ``weights`` (S, max_len) and ``container`` (3,).
 
 Writing is atomic (:func:`binpack.io.write_atomic`), so an interrupted write never leaves a
@@ -76,6 +76,10 @@ def read_validated(path: str | Path) -> tuple[list, tuple[int, int, int] | None,
             if isinstance(data, dict):
                 if "sequences" not in data:
                     raise SequenceFileError(f"{path}: JSON object has no 'sequences' entry")
+                unknown = sorted(set(data) - {"sequences", "container"})
+                if unknown:  # e.g. weights beside the sequences, which would be played without them
+                    raise SequenceFileError(f"{path}: unknown JSON entries {unknown}; a file holds 'sequences' "
+                                            "(an item's weight is its fourth column) and optionally 'container'")
                 container = data.get("container")
                 data = data["sequences"]
         else:
@@ -134,6 +138,11 @@ def _unpad(items: np.ndarray, lengths: np.ndarray, weights: np.ndarray | None, p
         raise SequenceFileError(f"{path}: NPZ 'lengths' must be integers, got {lengths.dtype}")
     if (lengths < 1).any() or (lengths > items.shape[1]).any():
         raise SequenceFileError(f"{path}: NPZ 'lengths' must lie in [1, {items.shape[1]}]")
+    stray = (items != 0).any(-1) & (np.arange(items.shape[1]) >= lengths[:, None])
+    if stray.any():
+        s = int(np.nonzero(stray.any(1))[0][0])
+        raise SequenceFileError(f"{path}: NPZ sequence {s} has nonzero items past its length {int(lengths[s])} "
+                                "(the padding must be zeros: are its 'lengths' right?)")
     if weights is not None and (weights.shape != items.shape[:2] or weights.dtype.kind not in "iuf"):
         raise SequenceFileError(
             f"{path}: NPZ 'weights' must be numbers of shape (S, max_len) = {items.shape[:2]} like 'items', "
