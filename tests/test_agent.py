@@ -634,3 +634,28 @@ def test_teacher_confidence_stops_the_pull_once_the_label_is_likely_enough():
     assert torch.allclose(terms["loss_teacher"], shortfall.mean(), atol=1e-5)
     with pytest.raises(ValueError, match="teacher_confidence"):
         PackingSACLoss(actor, critic, teacher_confidence=0.0)
+
+
+def test_a_logits_network_of_ones_own_acts_and_trains_through_make_actor_and_the_sac_loss():
+    """The README's recipe: a LogitsModule subclass with raw_logits alone (no embedding: None)."""
+    from binpack.modules import LogitsModule
+
+    class CandidateLinear(LogitsModule):
+        def __init__(self, **shape):
+            super().__init__(**shape)
+            self.score = torch.nn.Linear(6, 1)
+
+        def raw_logits(self, td, observation, train):
+            return self.score(observation.candidates.float()).squeeze(-1), None
+
+    env = PackingEnv(batch_size=4, items="rs", orientations=2, action_mode="candidates", num_candidates=16, seed=2)
+    shape = dict(container=env.container, orientations=2, action_mode="candidates", num_candidates=16)
+    logits = CandidateLinear(**shape)
+    actor = make_actor(logits)
+    rollout = env.rollout(5, actor)
+    assert (rollout["next", "reward"] > 0).all()  # masked: feasible throughout
+    loss = PackingSACLoss(actor, TwinQCritic(**shape, channels=(4,), embedding=8, hidden=8))
+    losses = loss(rollout.reshape(-1))
+    losses["loss_actor"].backward()
+    assert all(torch.isfinite(v).all() for v in losses.values())
+    assert logits.score.weight.grad.abs().sum() > 0

@@ -54,6 +54,17 @@ def test_serial_env_rollouts_until_the_first_end_act_feasibly():
     assert feasible_throughout(rollout)
 
 
+def test_workers_built_alike_play_alike_until_set_seed_seeds_them_apart():
+    env = SerialEnv(2, make_env)
+    first = env.reset()["items"]
+    assert torch.equal(first[0], first[1])  # the same seed: the same sequences
+    env.set_seed(11)
+    seeded = env.reset()["items"]
+    assert not torch.equal(seeded[0], seeded[1])
+    env.set_seed(11)
+    assert torch.equal(env.reset()["items"], seeded)
+
+
 def test_pinned_random_policy_clones_the_spec_when_built():
     """TorchRL 0.14.1: RandomPolicy (and Collector(policy=None), which builds one) copies the
     action spec, so no env-side mechanism can show it later masks. If this starts failing,

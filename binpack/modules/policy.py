@@ -124,7 +124,8 @@ class LogitsModule(PackingModule):
         return prepare_observation(td, self.container, self.planes, self.action_mode, self.max_side)
 
     def raw_logits(self, td: TensorDictBase, observation, train: bool) -> tuple[torch.Tensor, torch.Tensor]:
-        """Unmasked logits (N, A) and the flat embedding (N, E) of a flat tensordict."""
+        """Unmasked logits (N, A) and the flat embedding (N, E) of a flat tensordict (the
+        embedding feeds the mask predictor only: a network without one may return None)."""
         raise NotImplementedError
 
     def compute(self, td: TensorDictBase, train: bool = False) -> dict[str, torch.Tensor]:
@@ -134,7 +135,7 @@ class LogitsModule(PackingModule):
         raw, flat = self.raw_logits(td, observation, train)
         return self.finish(td, observation, raw, flat)
 
-    def finish(self, td: TensorDictBase, observation, raw: torch.Tensor, flat: torch.Tensor) -> dict:
+    def finish(self, td: TensorDictBase, observation, raw: torch.Tensor, flat: torch.Tensor | None) -> dict:
         """Prior, mask prediction and masking of the raw logits."""
         if self.prior_scale:
             raw = raw + self.prior_scale * observation.candidate_features[..., CONTACT_AREA]
