@@ -26,30 +26,45 @@ from binpack.config import env_kwargs
 from binpack.evaluate import (
     CONFIG_DIR,
     OPEN_MAPPINGS,
+    UNKNOWN_POLICY,
     _check_overrides,
     check_added_keys,
     evaluate,
     exit_on_bad_input,
+    played_env_config,
+    policy_sha256,
     resolve_path,
     trained_env,
     write_evaluation,
 )
-from binpack.heuristics import HEURISTICS
+from binpack.heuristics import heuristic_class, is_heuristic_spec
 from binpack.io import write_atomic
 from binpack.published import TABLE_III, ZHAO_2021
 
-NAMES = {"rs": "RS", "cut1": "CUT-1", "cut2": "CUT-2"}
+NAMES = {"rs": "RS", "cut1": "CUT-1", "cut2": "CUT-2"}  # the benchmark's names; other presets keep theirs
 log = logging.getLogger(__name__)  # under Hydra: the console and runs_dir/compare.log
 
 
-def env_preset(dataset: str) -> dict:
-    """The ``conf/env/<dataset>.yaml`` preset as a plain dict (from the installed package's copy too)."""
+def env_preset(dataset: str, _chain: tuple[str, ...] = ()) -> dict:
+    """The ``conf/env/<dataset>.yaml`` preset as a plain dict (from the installed package's copy
+    too), its ``defaults`` list (other presets of ``conf/env``, and ``_self_``) merged as Hydra
+    merges it."""
     from omegaconf import OmegaConf
 
     path = CONFIG_DIR / "env" / f"{dataset}.yaml"
     if not path.exists():
-        raise ValueError(f"unknown dataset {dataset!r}; expected one of {sorted(NAMES)}")
-    return OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+        presets = sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml"))
+        raise ValueError(f"unknown dataset {dataset!r}; expected one of {presets} (the presets of {CONFIG_DIR / 'env'})")
+    own = OmegaConf.load(path)
+    defaults = list(own.pop("defaults", []))
+    if "_self_" not in defaults:
+        defaults.append("_self_")  # Hydra's default: the preset's own keys win
+    parts = []
+    for entry in defaults:
+        if not isinstance(entry, str) or entry in (dataset, *_chain):
+            raise ValueError(f"{path}: defaults entry {entry!r} is not another preset of conf/env (or is a cycle)")
+        parts.append(own if entry == "_self_" else OmegaConf.create(env_preset(entry, (*_chain, dataset))))
+    return OmegaConf.to_container(OmegaConf.merge(*parts), resolve=True)
 
 
 def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_dir: Path) -> dict:
@@ -66,18 +81,22 @@ def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_d
             folder = runs_dir / dataset / policy.replace("/", "__")
             summary_path = folder / "summary.json"
             summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
-            if not same_run(summary, policy, preset["test_file"], env_config, eval_options):
+            kept = same_run(summary, policy, preset["test_file"], env_config, eval_options)
+            if not kept:
                 summary, records = evaluate(policy, env_config, preset["test_file"], **eval_options)
                 write_evaluation(folder, summary, records)
             rows.setdefault(policy, {})[dataset] = summary
-            log.info("%-6s %-24s %5.1f%% %5.1f items  p99 %.2f ms", NAMES[dataset], policy,
-                     100 * summary["utilization_mean"], summary["items_mean"], summary["decision_ms_p99"])
+            log.info("%-6s %-24s %5.1f%% %5.1f items  p99 %.2f ms%s", NAMES.get(dataset, dataset), policy,
+                     100 * summary["utilization_mean"], summary["items_mean"], summary["decision_ms_p99"],
+                     f"  (kept: {summary_path})" if kept else "")
     return rows
 
 
 def same_run(summary: dict | None, policy: str, data: str, env_config: dict, eval_options: dict) -> bool:
-    """Whether a kept ``summary`` is the evaluation asked for: the same policy, test file,
-    number of sequences and env settings (a kept run of other options is evaluated again).
+    """Whether a kept ``summary`` is the evaluation asked for: the same policy (for a checkpoint,
+    the same file contents), test file, number of sequences and env settings (a kept run of other
+    options is evaluated again). A heuristic is known by its name only: after changing one's code,
+    delete its folder (the log marks each kept result).
 
     >>> kept = {"policy": "dbl", "data": "t.npz", "num_sequences": 8, "env": {"orientations": 6, "lookahead": 1}}
     >>> same_run(kept, "dbl", "t.npz", {"orientations": 6}, {"num_sequences": 8})
@@ -87,8 +106,9 @@ def same_run(summary: dict | None, policy: str, data: str, env_config: dict, eva
     """
     if summary is None:
         return False
-    wanted_env = json.loads(json.dumps(env_config))  # tuples as JSON has them: lists
-    return (summary.get("policy") == policy and summary.get("data") == str(data)
+    wanted_env = json.loads(json.dumps(played_env_config(env_config)))  # tuples as JSON has them: lists
+    return (summary.get("policy") == policy and summary.get("policy_sha256") == policy_sha256(policy)
+            and summary.get("data") == str(data)
             and summary.get("num_sequences") == eval_options.get(
                 "num_sequences", inspect.signature(evaluate).parameters["num_sequences"].default)
             and all(summary.get("env", {}).get(key) == value for key, value in wanted_env.items()))
@@ -104,8 +124,11 @@ def check_comparison(policies, datasets, eval_options: dict) -> None:
     for dataset in datasets:
         env_preset(dataset)
     for policy in policies:
-        if policy not in HEURISTICS and not (policy.endswith(".pt") and resolve_path(policy).is_file()):
-            raise ValueError(f"unknown policy {policy!r}: not a heuristic ({sorted(HEURISTICS)}) nor a checkpoint file")
+        if policy.endswith(".pt") and resolve_path(policy).is_file():
+            continue
+        if not is_heuristic_spec(policy):
+            raise ValueError(f"unknown policy {policy!r}: {UNKNOWN_POLICY}")
+        heuristic_class(policy)  # importable, and a Heuristic
     parameters = inspect.signature(evaluate).parameters
     accepted = [k for k in parameters if k not in ("policy_spec", "env_config", "data_path")]
     unknown = sorted(set(eval_options) - set(accepted))
@@ -118,7 +141,7 @@ def check_comparison(policies, datasets, eval_options: dict) -> None:
 
 def comparison_table(rows: dict, datasets, setting_name: str) -> str:
     """Markdown: one row per policy, cells '#items / utilisation / decision ms p99'."""
-    header = "| method | " + " | ".join(NAMES[d] for d in datasets) + " |\n"
+    header = "| method | " + " | ".join(NAMES.get(d, d) for d in datasets) + " |\n"
     header += "|---|" + "---|" * len(datasets) + "\n"
     lines = []
     for policy, by_dataset in rows.items():

@@ -26,6 +26,7 @@ Library use (no Hydra):
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import json
 import logging
 import os
@@ -43,7 +44,7 @@ from binpack.checkpoint import load_checkpoint, policy_from_checkpoint
 from binpack.config import TRAINED_KEYS, env_kwargs, plain
 from binpack.envs import PackingEnv
 from binpack.envs.items import require_int
-from binpack.heuristics import HEURISTICS, make_heuristic
+from binpack.heuristics import HEURISTICS, is_heuristic_spec, make_heuristic
 from binpack.io import write_atomic
 from binpack.rollout import EpisodeRecord, decision_latency, run_episodes, summarize
 
@@ -165,7 +166,8 @@ def write_evaluation(out: Path, summary: dict, records: list[EpisodeRecord], ext
 
 
 def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
-    """A heuristic by name, or a trained agent from a checkpoint path (``*.pt``)."""
+    """A heuristic by name (or by import path, ``"module:Class"``), or a trained agent from a
+    checkpoint path (``*.pt``)."""
     if options is not None and not hasattr(options, "keys"):
         raise ValueError(f"policy_options must be a mapping, got {options!r}")
     options = dict(options or {})
@@ -174,7 +176,12 @@ def load_policy(spec: str, env: PackingEnv, options: dict | None = None):
     path = resolve_path(spec)
     if path.suffix == ".pt" or path.exists():
         return policy_from_checkpoint(path, env, **options)
-    raise ValueError(f"unknown policy {spec!r}: not a heuristic ({sorted(HEURISTICS)}) nor a checkpoint file")
+    if is_heuristic_spec(spec):
+        return make_heuristic(spec, env, **options)
+    raise ValueError(f"unknown policy {spec!r}: {UNKNOWN_POLICY}")
+
+
+UNKNOWN_POLICY = f"not a heuristic ({sorted(HEURISTICS)}, or 'module:Class' of one's own) nor a checkpoint file"
 
 
 def evaluate(
@@ -191,6 +198,9 @@ def evaluate(
 ) -> tuple[dict, list[EpisodeRecord]]:
     """Evaluate a policy on the first ``num_sequences`` sequences of ``data_path``.
 
+    ``env_config``'s ``item_options`` (options of the item generators, e.g. a training preset's)
+    are left out: a sequence file is played as it is written. A checkpoint's SHA-256 is recorded
+    (``policy_sha256``), so a kept result can tell whether its file changed since.
     Every option is checked before anything is played; ``latency_decisions=0`` skips the
     latency pass (the summary's latency entries are then None). ``threads``: torch threads of
     the batched pass (None: torch's setting, all cores by default; the latency pass runs on one)."""
@@ -212,9 +222,31 @@ def evaluate(
         torch.set_num_threads(previous_threads)
 
 
+def played_env_config(env_config: dict) -> dict:
+    """``env_config`` as an evaluation on a sequence file uses it: without ``item_options``.
+
+    >>> played_env_config({"orientations": 2, "item_options": {"sides": [1, 2, 3]}})
+    {'orientations': 2}
+    """
+    return {key: value for key, value in env_config.items() if key != "item_options"}
+
+
+def policy_sha256(policy_spec: str) -> str | None:
+    """The SHA-256 of a checkpoint policy's file; None for a heuristic."""
+    if not str(policy_spec).endswith(".pt"):
+        return None
+    digest = hashlib.sha256()
+    with open(resolve_path(policy_spec), "rb") as file:
+        for block in iter(lambda: file.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
 def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, latency_decisions, policy_options,
               progress, physics_check) -> tuple[dict, list[EpisodeRecord]]:
     data = resolve_path(data_path)
+    env_config = played_env_config(env_config)
+    digest = policy_sha256(policy_spec)  # of the file about to be loaded
     start = time.perf_counter()
     env = PackingEnv(batch_size=min(batch_size, num_sequences), items=str(data), **env_config)
     policy = load_policy(policy_spec, env, policy_options)
@@ -226,6 +258,7 @@ def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, lat
     latency_policy = load_policy(policy_spec, single_env(), policy_options) if latency_decisions else None
     summary = {
         "policy": policy_spec,
+        **({"policy_sha256": digest} if digest is not None else {}),
         "policy_options": dict(policy_options or {}),
         "data": str(data_path),
         "env": {"container": list(env.container), **{k: v for k, v in env_config.items() if k != "container"}},
@@ -305,6 +338,10 @@ def _hydra_main() -> None:
         run["hydra"] = HydraConfig.get()
         with exit_on_bad_input("binpack.evaluate"):
             check_added_keys(cfg, list(HydraConfig.get().overrides.task))  # a multirun's jobs too
+            generator_options = sorted(k for k in explicit if k.split(".")[0] == "item_options")
+            if generator_options:
+                raise ValueError(f"env.{generator_options[0]} shapes generated items; it does not apply to the "
+                                 f"sequence file {data_path} (evaluation plays a file as it is written)")
             if not isinstance(cfg.eval.out, str) or (Path(cfg.eval.out).exists() and not Path(cfg.eval.out).is_dir()):
                 raise ValueError(f"eval.out must name a folder, got {cfg.eval.out!r}")
             env_config = env_kwargs(cfg.env)

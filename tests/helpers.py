@@ -8,6 +8,8 @@ from pathlib import Path
 
 import torch
 
+from binpack.heuristics import Heuristic
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -79,3 +81,15 @@ def run_python(args: list[str], *, cwd=ROOT, env: dict | None = None, timeout: f
     if answer is None:
         raise subprocess.TimeoutExpired(command, timeout, output=stdout, stderr=stderr)
     return subprocess.CompletedProcess(command, answer["returncode"], stdout, stderr)
+
+
+
+class LowestFirst(Heuristic):
+    """A rule of a user's own, for the tests that name one by import path
+    (``"helpers:LowestFirst"``): the lowest resting placement, ties in grid order."""
+
+    name = "lowest_first"
+
+    def score(self, p):
+        L, W, _ = p.container
+        return p.z.expand(p.shape) + (p.grid("x") * W + p.grid("y")).expand(p.shape) / (L * W)

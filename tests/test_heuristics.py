@@ -10,7 +10,7 @@ from tensordict import TensorDict
 
 from binpack.envs import PackingEnv
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
-from binpack.heuristics import HEURISTICS, empty_maximal_spaces, make_heuristic
+from binpack.heuristics import HEURISTICS, empty_maximal_spaces, heuristic_options, make_heuristic
 from binpack.heuristics.ems import MACS
 
 
@@ -247,3 +247,26 @@ def test_contact_area_matches_the_reference_at_every_placement(data):
         for x in range(L - lx + 1):
             for y in range(W - ly + 1):
                 assert contact[0, o, x, y] == contact_area_reference(hmap, (L, W, H), x, y, lx, ly, lz)
+
+
+def test_a_rule_of_ones_own_is_named_by_import_path_wherever_a_heuristics_name_goes():
+    from binpack.compare import check_comparison
+    from binpack.evaluate import evaluate
+
+    placed_z = []
+    for spec in ("helpers:LowestFirst", "dbl"):  # DBL takes the lowest placement too (other ties)
+        env = PackingEnv(batch_size=3, items="rs", orientations=2, seed=1)
+        rollout = env.rollout(6, make_heuristic(spec, env))
+        assert (rollout["next", "reward"] > 0).all()  # feasible throughout
+        placed_z.append(rollout["next", "placement"][..., 2])
+    assert torch.equal(*placed_z)
+    assert heuristic_options("helpers:LowestFirst") == ("seed",)
+    summary, _ = evaluate("helpers:LowestFirst", {"orientations": 2}, "data/test/rs.npz", num_sequences=3,
+                          latency_decisions=0, progress=False)
+    assert summary["policy"] == "helpers:LowestFirst" and 0 < summary["utilization_mean"] < 1
+    check_comparison(["helpers:LowestFirst", "dbl"], ["rs"], {})
+    for spec, message in (("helpers:ROOT", "helpers.ROOT is not a subclass of binpack's Heuristic"),
+                          ("no_such_module:Rule", "cannot import 'no_such_module'"),
+                          ("nope", "expected one of")):
+        with pytest.raises(ValueError, match=message):
+            make_heuristic(spec, env)

@@ -396,7 +396,8 @@ EVALUATE_BAD = [
     (["env.orientations=6.0"], "orientations must be one of the ints [1, 2, 6], got 6.0"),
     (["env.orientations=true"], "orientations must be one of the ints [1, 2, 6], got True"),
     (["env.reward_scale=nan"], "reward_scale must be a finite number"),
-    (["+env.item_options.foo=1", "data.path=null"], "item_options ['foo'] do not apply to a sequence file"),
+    (["+env.item_options.foo=1", "data.path=null"], "env.item_options.foo shapes generated items; it does not "
+                                                     "apply to the sequence file data/test/cut1.npz"),
     (["+policy_options.foo=1"], "unknown options ['foo'] for heuristic 'dbl'"),
     (["+env.orientation=1"], "+env.orientation=1: the config has no key 'env.orientation'"),
     (["+eval.bogus=1"], "+eval.bogus=1: the config has no key 'eval.bogus' (eval takes no new keys"),
@@ -536,6 +537,62 @@ def test_compare_reuses_a_kept_run_only_when_it_is_the_evaluation_asked_for(tmp_
     assert len(calls) == 3
     assert first["dbl"]["cut1"]["num_sequences"] == 2 and more["dbl"]["cut1"]["num_sequences"] == 3
     assert other["dbl"]["cut1"]["env"]["orientations"] == 2
+
+
+def test_compare_evaluates_a_checkpoint_again_when_its_file_changes_and_logs_what_it_kept(tmp_path, caplog):
+    """A kept result of ``ck.pt`` used to stand in for whatever agent the file held later."""
+    import logging
+    import shutil
+
+    import binpack.compare as compare
+
+    checkpoint = tmp_path / "ck.pt"
+    shutil.copy(ROOT / "checkpoints" / "zhao-rs.pt", checkpoint)
+    options = {"num_sequences": 2, "latency_decisions": 2, "progress": False}
+    zhao = {"orientations": 1, "support": "zhao"}
+
+    def compared():
+        return compare.run_comparison([str(checkpoint)], ["rs"], zhao, options, tmp_path / "runs")[str(checkpoint)]["rs"]
+
+    first = compared()
+    with caplog.at_level(logging.INFO, logger="binpack.compare"):
+        assert compared() == first
+    assert "(kept: " in caplog.text
+    shutil.copy(ROOT / "checkpoints" / "zhao-cut1.pt", checkpoint)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="binpack.compare"):
+        changed = compared()
+    assert "(kept: " not in caplog.text
+    assert changed["policy_sha256"] != first["policy_sha256"]
+    assert changed["policy_sha256"] == harness.policy_sha256(str(ROOT / "checkpoints" / "zhao-cut1.pt"))
+
+
+def test_a_preset_with_defaults_is_merged_as_hydra_merges_it_and_its_name_heads_the_column(tmp_path, monkeypatch):
+    import binpack.compare as compare
+
+    (tmp_path / "env").mkdir()
+    for name in ("rs", "cut1"):
+        (tmp_path / "env" / f"{name}.yaml").write_text((ROOT / "conf" / "env" / f"{name}.yaml").read_text())
+    (tmp_path / "env" / "small.yaml").write_text("defaults: [rs]\ndataset: small\norientations: 2\n")
+    (tmp_path / "env" / "loop.yaml").write_text("defaults: [loop]\n")
+    monkeypatch.setattr(compare, "CONFIG_DIR", tmp_path)
+    small = compare.env_preset("small")
+    assert small == {**compare.env_preset("rs"), "dataset": "small", "orientations": 2}
+    with pytest.raises(ValueError, match="defaults entry 'loop' is not another preset"):
+        compare.env_preset("loop")
+    with pytest.raises(ValueError, match=r"unknown dataset 'nope'; expected one of \['cut1', 'loop', 'rs', 'small'\]"):
+        compare.env_preset("nope")
+    summary = {"items_mean": 10.0, "utilization_mean": 0.5, "decision_ms_p99": 1.0}
+    assert compare.comparison_table({"dbl": {"small": summary}}, ["small"], "other").startswith("| method | small |")
+
+
+def test_a_presets_item_options_are_left_out_on_a_sequence_file():
+    """A training preset's generator options used to make every evaluation of it exit 2 (the
+    training app's final one too, after the whole run); on the command line they are refused
+    (EVALUATE_BAD)."""
+    summary, _ = harness.evaluate("dbl", {"orientations": 1, "item_options": {"sides": [2, 3]}}, "data/test/rs.npz",
+                                  num_sequences=2, latency_decisions=0, progress=False)
+    assert "item_options" not in summary["env"] and summary["num_sequences"] == 2
 
 
 def test_compare_evaluates_a_shipped_checkpoint_in_the_env_it_was_trained_in(tmp_path):

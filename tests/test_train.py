@@ -74,6 +74,19 @@ def test_tiny_training_run_writes_a_checkpoint_that_round_trips_and_resumes(tmp_
 
 
 @pytest.mark.slow
+def test_a_run_on_a_generator_of_its_own_options_ends_with_its_final_evaluation_on_the_test_file(tmp_path):
+    """The item options shape the training items only: the final evaluation plays the test file
+    (it used to exit 2 there, after the whole run)."""
+    run = tmp_path / "run"
+    result = train(run, "env=rs", "env.orientations=1", "agent=categorical", "+env.item_options.sides=[2,3]",
+                   "collector.total_frames=64", "final_evaluation.num_sequences=2", "final_evaluation.latency_decisions=2")
+    assert result.returncode == 0, result.stderr[-3000:]
+    summary = json.loads((run / "evaluation" / "summary.json").read_text())
+    assert summary["data"] == "data/test/rs.npz" and summary["num_sequences"] == 2
+    assert load_checkpoint(run / "best.pt")["env"]["item_options"] == {"sides": [2, 3]}
+
+
+@pytest.mark.slow
 def test_a_resume_with_other_env_settings_is_refused(tmp_path):
     run = tmp_path / "run"
     assert train(run, *ZHAO, "agent=categorical", "collector.total_frames=64").returncode == 0

@@ -1,5 +1,10 @@
 """Heuristic baselines as batched TensorDict policies (read the env's tensordict, write ``action``).
 
+A rule of one's own needs no change here: subclass :class:`Heuristic` (its ``score``), and name
+it by import path, ``"package.module:ClassName"``, wherever a heuristic's name goes
+(:func:`make_heuristic`, ``policy=`` of ``binpack.evaluate``, ``policies=`` of ``binpack.compare``;
+the module must be importable, e.g. on ``PYTHONPATH``).
+
 Example:
     >>> from binpack.envs import PackingEnv
     >>> from binpack.heuristics import HEURISTICS, make_heuristic
@@ -34,17 +39,46 @@ HEURISTICS = {
 }
 
 
+def is_heuristic_spec(spec: str) -> bool:
+    """Whether ``spec`` names a heuristic: one of ``HEURISTICS``, or an import path
+    ``"module:Class"`` (which :func:`heuristic_class` then imports and checks).
+
+    >>> is_heuristic_spec("best_fit"), is_heuristic_spec("mypackage.rules:LowestFirst"), is_heuristic_spec("a.pt")
+    (True, True, False)
+    """
+    module, _, attribute = str(spec).partition(":")
+    return spec in HEURISTICS or (bool(module) and attribute.isidentifier() and "/" not in module)
+
+
+def heuristic_class(spec: str) -> type[Heuristic]:
+    """The :class:`Heuristic` subclass ``spec`` names (see :func:`is_heuristic_spec`)."""
+    if spec in HEURISTICS:
+        return HEURISTICS[spec]
+    if not is_heuristic_spec(spec):
+        raise ValueError(f"unknown heuristic {spec!r}; expected one of {sorted(HEURISTICS)} or 'module:Class'")
+    import importlib
+
+    module_name, _, attribute = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"heuristic {spec!r}: cannot import {module_name!r} ({error})") from None
+    cls = getattr(module, attribute, None)
+    if not (isinstance(cls, type) and issubclass(cls, Heuristic)):
+        raise ValueError(f"heuristic {spec!r}: {module_name}.{attribute} is not a subclass of binpack's Heuristic")
+    return cls
+
+
 def make_heuristic(name: str, env, **kwargs) -> Heuristic:
-    """The heuristic called ``name`` (see ``HEURISTICS``), built for ``env``."""
-    if name not in HEURISTICS:
-        raise ValueError(f"unknown heuristic {name!r}; expected one of {sorted(HEURISTICS)}")
+    """The heuristic ``name`` names (one of ``HEURISTICS``, or ``"module:Class"``), built for ``env``."""
+    cls = heuristic_class(name)
     accepted = heuristic_options(name)
     unknown = sorted(set(kwargs) - set(accepted))
     if unknown:
         raise ValueError(f"unknown options {unknown} for heuristic {name!r}; it takes {sorted(accepted) or 'none'}")
     if "seed" in kwargs and (isinstance(kwargs["seed"], bool) or not isinstance(kwargs["seed"], int)):
         raise ValueError(f"heuristic option seed must be an int, got {kwargs['seed']!r}")
-    return HEURISTICS[name].from_env(env, **kwargs)
+    return cls.from_env(env, **kwargs)
 
 
 # arguments of Heuristic.__init__ that from_env fills from the env
@@ -54,7 +88,7 @@ _FROM_ENV = {"container", "orientations", "action_mode", "item_types", "side_ran
 def heuristic_options(name: str) -> tuple[str, ...]:
     """The keyword options heuristic ``name`` takes (besides what it reads from the env)."""
     names: list[str] = []
-    for cls in HEURISTICS[name].__mro__:
+    for cls in heuristic_class(name).__mro__:
         init = cls.__dict__.get("__init__")
         if init is None:
             continue
@@ -81,7 +115,9 @@ __all__ = [
     "RandomFeasible",
     "Spaces",
     "empty_maximal_spaces",
+    "heuristic_class",
     "heuristic_options",
+    "is_heuristic_spec",
     "item_types_of",
     "make_heuristic",
 ]
