@@ -239,11 +239,24 @@ def test_a_sequence_file_is_read_once_until_it_changes(tmp_path, monkeypatch):
     assert len(reads) == 2 and changed.num_sequences == 2 and changed.items[1, 0].tolist() == [5, 5, 5]
 
 
+def test_the_test_set_writer_takes_the_generators_options(tmp_path):
+    main(["--out", str(tmp_path), "--num", "6", "--datasets", "rs", "--item-option", "sides=[1, 3]",
+          "--item-option", "sequence_length=7"])
+    sequences = load_sequences(tmp_path / "rs.npz")
+    assert sequences == generate_sequences("rs", 6, 2021, sides=[1, 3], sequence_length=7)
+    assert {side for sequence in sequences for item in sequence for side in item} <= {1, 3}
+    assert {len(sequence) for sequence in sequences} == {7}
+
+
 @pytest.mark.parametrize("args, message", [
     (["--num", "0"], "--num must be >= 1, got 0"),
     (["--datasets", "rs", "foo"], "unknown datasets ['foo']"),
     (["--container", "0", "10", "10"], "--container must be three positive ints, got [0, 10, 10]"),
     (["--format", "pt", "--container", "20", "20", "20"], "--format pt holds item sizes only"),
+    (["--item-option", "sides"], "--item-option takes KEY=VALUE, got 'sides'"),
+    (["--item-option", "sides=[1, 2]"], "cut1: unknown item_options ['sides'] for 'cut1'"),  # rs would be written first
+    (["--datasets", "rs", "--item-option", "sides=[1, 20]"],
+     "rs: item type [1, 1, 20] does not fit the container [10, 10, 10] in any orientation"),
 ])
 def test_the_test_set_writer_refuses_bad_arguments_before_writing(tmp_path, capsys, args, message):
     with pytest.raises(SystemExit) as exit_info:
