@@ -54,7 +54,8 @@ def env_preset(dataset: str, _chain: tuple[str, ...] = ()) -> dict:
     path = CONFIG_DIR / "env" / f"{dataset}.yaml"
     if not path.exists():
         presets = sorted(p.stem for p in (CONFIG_DIR / "env").glob("*.yaml"))
-        raise ValueError(f"unknown dataset {dataset!r}; expected one of {presets} (the presets of {CONFIG_DIR / 'env'})")
+        raise ValueError(f"unknown dataset {dataset!r}; expected one of {presets} "
+                         f"(the presets of {CONFIG_DIR / 'env'})")
     own = OmegaConf.load(path)
     defaults = list(own.pop("defaults", []))
     if "_self_" not in defaults:

@@ -31,15 +31,15 @@ def _run_child(request: dict) -> None:
     os.chdir(request["cwd"])
     os.environ.clear()
     os.environ.update(request["env"])
-    stdin = os.open(os.devnull, os.O_RDONLY)
-    os.dup2(stdin, 0)
-    for fd, path in ((1, request["stdout"]), (2, request["stderr"])):
-        target = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+    for fd, path, flags in ((0, os.devnull, os.O_RDONLY), (1, request["stdout"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC),
+                            (2, request["stderr"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC)):
+        target = os.open(path, flags, 0o644)
         os.dup2(target, fd)
         os.close(target)
     sys.stdin = open(0, closefd=False)
     sys.stdout = open(1, "w", closefd=False)
-    sys.stderr = open(2, "w", buffering=1, errors="backslashreplace", closefd=False)  # line-buffered, as Python's own stderr
+    # line-buffered, as Python's own stderr is
+    sys.stderr = open(2, "w", buffering=1, errors="backslashreplace", closefd=False)
     argv = request["argv"]
     code = 0
     try:

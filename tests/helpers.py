@@ -1,9 +1,14 @@
 """Checks shared by several test modules."""
 
 import atexit
+import json
 import os
+import select
+import signal
 import subprocess
 import sys
+import tempfile
+import time
 from pathlib import Path
 
 import torch
@@ -28,10 +33,6 @@ _server: "subprocess.Popen | None" = None
 
 def _message(server: "subprocess.Popen", timeout: float | None) -> dict | None:
     """The server's next JSON line, or None when ``timeout`` seconds pass first."""
-    import json
-    import select
-    import time
-
     deadline = None if timeout is None else time.monotonic() + timeout
     line = b""
     while not line.endswith(b"\n"):
@@ -61,10 +62,6 @@ def run_python(args: list[str], *, cwd=ROOT, env: dict | None = None, timeout: f
     timeout=timeout)`` for ``args`` = ``["-m", module, ...]`` or ``[script, ...]``, run as a child of
     a process that has already imported the package (tests/forkserver.py): the same command line,
     output, exit status and TimeoutExpired, without its seconds of imports."""
-    import json
-    import signal
-    import tempfile
-
     server = _fork_server()
     with tempfile.TemporaryDirectory() as folder:
         out, err = Path(folder, "stdout"), Path(folder, "stderr")
@@ -81,7 +78,6 @@ def run_python(args: list[str], *, cwd=ROOT, env: dict | None = None, timeout: f
     if answer is None:
         raise subprocess.TimeoutExpired(command, timeout, output=stdout, stderr=stderr)
     return subprocess.CompletedProcess(command, answer["returncode"], stdout, stderr)
-
 
 
 class LowestFirst(Heuristic):

@@ -552,7 +552,8 @@ def test_compare_evaluates_a_checkpoint_again_when_its_file_changes_and_logs_wha
     zhao = {"orientations": 1, "support": "zhao"}
 
     def compared():
-        return compare.run_comparison([str(checkpoint)], ["rs"], zhao, options, tmp_path / "runs")[str(checkpoint)]["rs"]
+        rows = compare.run_comparison([str(checkpoint)], ["rs"], zhao, options, tmp_path / "runs")
+        return rows[str(checkpoint)]["rs"]
 
     first = compared()
     with caplog.at_level(logging.INFO, logger="binpack.compare"):

@@ -79,7 +79,8 @@ def test_a_run_on_a_generator_of_its_own_options_ends_with_its_final_evaluation_
     (it used to exit 2 there, after the whole run)."""
     run = tmp_path / "run"
     result = train(run, "env=rs", "env.orientations=1", "agent=categorical", "+env.item_options.sides=[2,3]",
-                   "collector.total_frames=64", "final_evaluation.num_sequences=2", "final_evaluation.latency_decisions=2")
+                   "collector.total_frames=64", "final_evaluation.num_sequences=2",
+                   "final_evaluation.latency_decisions=2")
     assert result.returncode == 0, result.stderr[-3000:]
     summary = json.loads((run / "evaluation" / "summary.json").read_text())
     assert summary["data"] == "data/test/rs.npz" and summary["num_sequences"] == 2
