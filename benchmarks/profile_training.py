@@ -17,13 +17,16 @@ Three more variants are not trained anywhere, only timed: ``narrow critic`` (cri
 ratio so small that no update is made: what collecting alone costs). Then ``small``
 (``+experiment=scale_small``: 32 candidates, critic width 32, a 2-step training chain, batch
 512) and three steps further from it, each trained in experiments/README.md ("Less compute
-per frame"). ``--only`` times the named variants; ``--no-profile`` times ``tuned`` without
+per frame"), and two steps back towards the tuned config (its 64 candidates; then its critic
+width too). ``--only`` times the named variants; ``--no-profile`` times ``tuned`` without
 cProfile too.
 
     python benchmarks/profile_training.py --out benchmarks/results/profile.json
     python benchmarks/profile_training.py --no-profile --frames 102400 --only tuned small \
         "small, encoder (8, 16)" "small, encoder (8, 16), embedding 64" "small, 512 envs, batch 1024" \
         --out benchmarks/results/profile-small.json
+    python benchmarks/profile_training.py --no-profile --frames 102400 --only tuned small "small, 64 candidates" \
+        "small, 64 candidates, critic width 64" --out benchmarks/results/profile-small-k64.json
 """
 
 from __future__ import annotations
@@ -52,7 +55,10 @@ VARIANTS = {
 SMALL = ["+experiment=scale_small"]  # in place of scale_diffusion
 VARIANTS.update({"small": SMALL, "small, encoder (8, 16)": [*SMALL, "agent.channels=[8,16]"],
                  "small, encoder (8, 16), embedding 64": [*SMALL, "agent.channels=[8,16]", "agent.embedding=64"],
-                 "small, 512 envs, batch 1024": [*SMALL, "collector.envs=512", "optim.batch_size=1024"]})
+                 "small, 512 envs, batch 1024": [*SMALL, "collector.envs=512", "optim.batch_size=1024"],
+                 # back towards the tuned config: its 64 candidates, then its critic width too
+                 "small, 64 candidates": [*SMALL, "env.num_candidates=64"],
+                 "small, 64 candidates, critic width 64": [*SMALL, "env.num_candidates=64", "agent.critic_hidden=64"]})
 
 
 def run(frames: int, overrides: list[str], profile: bool) -> dict:

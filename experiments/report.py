@@ -272,8 +272,11 @@ LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (
     "paper-rs-seed1-small-ch8": "`scale_small`, encoder widths (8, 16), seed 1",
     "paper-rs-seed1-tiny": "`scale_small`, encoder widths (8, 16) and a 64-wide embedding, seed 1",
     "paper-rs-seed1-small-fast": "`scale_small`, 512 envs per batch and batch 1024, seed 1",
+    "paper-rs-seed1-chain2": "`scale_diffusion`, a 2-step training chain and batch 512, seed 1",
+    "paper-rs-seed2-chain2": "`scale_diffusion`, a 2-step training chain and batch 512, seed 2",
 }
-SMALL_SEEDS = {**SEEDS, "`scale_small` seeds 0-2": ("paper-rs-small", "paper-rs-seed1-small", "paper-rs-seed2-small")}
+SMALL_SEEDS = {**SEEDS, "`scale_small` seeds 0-2": ("paper-rs-small", "paper-rs-seed1-small", "paper-rs-seed2-small"),
+               "2-step chain, batch 512, seeds 1-2": ("paper-rs-seed1-chain2", "paper-rs-seed2-chain2")}
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
 ZHAO_CHECKPOINTS = (0, 200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_200_000, 2_400_000)
 

@@ -55,7 +55,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion-distil": 400_000, "zhao2-rs-ppo-diffusion-distil10": 300_000,
           "zhao-cut2-ppo-diffusion-distil10": 300_000,
           "zhao2-cut1-ppo-diffusion-critic": 400_000, "zhao2-cut1-ppo-diffusion-critic-greedy": 400_000,
-          "zhao2-cut1-ppo-diffusion-transfer-long": 1_200_000}
+          "zhao2-cut1-ppo-diffusion-transfer-long": 1_200_000, "paper-rs-seed1-chain2": 600_000,
+          "paper-rs-seed2-chain2": 600_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -93,6 +94,11 @@ def runs() -> dict[str, list[str]]:
     table["paper-rs-seed1-tiny"] = [*small, "seed=1", "agent.channels=[8,16]", "agent.embedding=64"]
     # the same networks, fewer and larger steps: 512 envs per batch, batch 1024 (the same replay ratio)
     table["paper-rs-seed1-small-fast"] = [*small, "seed=1", "collector.envs=512", "optim.batch_size=1024"]
+    # what made scale_small fast (benchmarks/results/profile-small-k64.json): its 2-step training chain
+    # and batch 512 alone, with the tuned 64 candidates and critic width
+    for seed in (1, 2):
+        table[f"paper-rs-seed{seed}-chain2"] = [*table[f"paper-rs-seed{seed}"], "agent.diffusion.train_steps=2",
+                                                "optim.batch_size=512"]
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
