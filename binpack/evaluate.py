@@ -43,7 +43,7 @@ import torch
 from binpack.checkpoint import load_checkpoint, policy_from_checkpoint
 from binpack.config import TRAINED_KEYS, env_kwargs, plain
 from binpack.envs import PackingEnv
-from binpack.envs.items import require_int
+from binpack.checks import require_int
 from binpack.heuristics import HEURISTICS, is_heuristic_spec, make_heuristic
 from binpack.io import write_atomic
 from binpack.rollout import EpisodeRecord, decision_latency, run_episodes, summarize

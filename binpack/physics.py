@@ -66,6 +66,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from binpack.checks import require_in_range
 from binpack.io import check_output_file, write_atomic
 from binpack.placements import PlacementsFileError, packing_container, read_placements, validate_placements
 
@@ -110,9 +111,7 @@ NUMBER_FIELDS = {
 
 def check_number(label: str, value, sign: str) -> None:
     """``ValueError`` naming ``label`` unless ``value`` is a finite number ``sign`` 0."""
-    number = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, (bool, np.bool_))
-    if not (number and math.isfinite(value) and (value > 0 if sign == ">" else value >= 0)):
-        raise ValueError(f"{label} must be a finite number {sign} 0, got {value}")
+    require_in_range(label, value, 0.0, low_allowed=sign == ">=")
 
 
 @dataclass(frozen=True)

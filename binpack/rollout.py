@@ -32,7 +32,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from binpack.envs import PackingEnv
-from binpack.envs.items import require_int
+from binpack.checks import require_int
 
 
 @dataclass

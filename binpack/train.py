@@ -47,7 +47,7 @@ from omegaconf import OmegaConf
 
 from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
 from binpack.config import RESUME_KEYS, env_kwargs
-from binpack.envs.items import require_finite, require_int
+from binpack.checks import require_in_range, require_int
 from binpack.evaluate import exit_on_bad_input
 from binpack.rollout import run_episodes
 from binpack.factory import (
@@ -282,12 +282,8 @@ def check_run_options(cfg) -> None:
             require_int(key, value, minimum)
     for key, (low, high, low_allowed) in RATES.items():
         value = OmegaConf.select(cfg, key)
-        if value is None:
-            continue
-        number = require_finite(key, value)
-        if not (low <= number <= high) or (number == low and not low_allowed):
-            bound = f"in [{low}, {high}]" if high < math.inf else (f">= {low}" if low_allowed else f"> {low}")
-            raise ValueError(f"{key} must be {bound}, got {value}")
+        if value is not None:
+            require_in_range(key, value, low, high, low_allowed)
     device = OmegaConf.select(cfg, "device")
     if device is not None:
         try:

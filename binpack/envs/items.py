@@ -25,8 +25,6 @@ Example:
 from __future__ import annotations
 
 import itertools
-import math
-import operator
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -35,6 +33,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
+from binpack.checks import is_int, require_int
 from binpack.envs.cutting import check_cut_params, cut_sequence
 from binpack.envs.sequences import MAX_SIDE, read_validated, validate_sequences
 
@@ -44,43 +43,6 @@ _CACHE_BLOCKS = 8
 # the ``item_options`` of each generated source
 ITEM_OPTIONS = {"rs": ("sides", "size_types", "sequence_length"), "cut1": ("min_side", "max_side"),
                 "cut2": ("min_side", "max_side")}
-
-
-def is_int(value) -> bool:
-    """An integer (Python, numpy or 0-d integer tensor), not a bool and not a float, even an
-    integer-valued one."""
-    if isinstance(value, (bool, np.bool_)) or (isinstance(value, torch.Tensor) and value.dtype == torch.bool):
-        return False
-    try:
-        operator.index(value)
-    except TypeError:
-        return False
-    return True
-
-
-def require_int(name: str, value, minimum: int | None = None) -> int:
-    """``value`` as an int; ``ValueError`` naming ``name`` when it is no int or below ``minimum``."""
-    if not is_int(value):
-        kind = "a bool" if isinstance(value, (bool, np.bool_)) else f"a {type(value).__name__}"
-        raise ValueError(f"{name} must be an int, got {value!r} ({kind})")
-    value = operator.index(value)
-    if minimum is not None and value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value}")
-    return value
-
-
-def require_finite(name: str, value) -> float:
-    """``value`` as a float; ``ValueError`` naming ``name`` when it is no real number (bools and
-    strings are not) or is NaN or infinite."""
-    if isinstance(value, (bool, np.bool_, str, bytes)):
-        raise ValueError(f"{name} must be a finite number, got {value!r}")
-    try:
-        number = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number, got {value!r}") from None
-    if not math.isfinite(number):
-        raise ValueError(f"{name} must be a finite number, got {number}")
-    return number
 
 
 @dataclass

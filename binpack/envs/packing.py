@@ -44,6 +44,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
+from binpack.checks import is_int, require_finite, require_int
 from binpack.envs.candidates import rank_candidates
 from binpack.envs.geometry import (
     ORIENTATIONS,
@@ -54,7 +55,7 @@ from binpack.envs.geometry import (
     oriented_sizes,
     place_boxes,
 )
-from binpack.envs.items import ItemSource, make_item_source
+from binpack.envs.items import ItemSource, SequenceSet, make_item_source
 
 ACTION_MODES = ("grid", "candidates")
 
@@ -103,8 +104,6 @@ class PackingEnv(EnvBase):
         seed: int = 0,
         device: str | torch.device = "cpu",
     ) -> None:
-        from binpack.envs.items import SequenceSet, is_int, require_finite, require_int
-
         shape = [batch_size] if is_int(batch_size) else batch_size
         try:
             shape = list(shape)

@@ -48,7 +48,7 @@ from tensordict import TensorDictBase
 from torch import nn
 from torch.nn import functional as F
 
-from binpack.envs.items import require_int
+from binpack.checks import require_int
 from binpack.modules.encoder import StateEncoder, candidate_input_size, candidate_inputs
 from binpack.modules.policy import LogitsModule, is_random, start_near_zero
 from binpack.modules.precision import OutputLinear, output_addmm

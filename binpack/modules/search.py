@@ -41,7 +41,7 @@ from torch import nn
 from binpack.batched import PackingModule
 from binpack.envs.candidates import rank_candidates
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes, place_boxes
-from binpack.envs.items import require_int
+from binpack.checks import require_int
 from binpack.heuristics.base import item_types_of, probe_items
 from binpack.modules.policy import logits_module_of
 
