@@ -13,6 +13,7 @@ Example:
 
 from __future__ import annotations
 
+import importlib
 import math
 import operator
 import sys
@@ -83,3 +84,27 @@ def require_in_range(name: str, value, low: float = -math.inf, high: float = mat
         shown = repr(value) if isinstance(value, (str, bytes)) else value
         raise ValueError(f"{name} must be a finite number{bound}, got {shown}")
     return number
+
+
+def is_import_path(spec) -> bool:
+    """Whether ``spec`` has the form ``"module:Class"`` (a class of one's own, by import path).
+
+    >>> is_import_path("mypackage.rules:LowestFirst"), is_import_path("best_fit"), is_import_path("a/b.pt")
+    (True, False, False)
+    """
+    module, _, attribute = str(spec).partition(":")
+    return bool(module) and attribute.isidentifier() and "/" not in module
+
+
+def class_from_path(spec: str, base: type, what: str) -> type:
+    """The subclass of ``base`` that the import path ``"module:Class"`` names; a ``ValueError``
+    naming the ``what`` and ``spec`` when the module does not import or the class is no ``base``."""
+    module_name, _, attribute = spec.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as error:
+        raise ValueError(f"{what} {spec!r}: cannot import {module_name!r} ({error})") from None
+    cls = getattr(module, attribute, None)
+    if not (isinstance(cls, type) and issubclass(cls, base)):
+        raise ValueError(f"{what} {spec!r}: {module_name}.{attribute} is not a subclass of binpack's {base.__name__}")
+    return cls

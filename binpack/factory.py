@@ -31,6 +31,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType
 
+from binpack.checks import class_from_path, is_import_path
 from binpack.config import env_kwargs
 from binpack.config import plain as _plain
 from binpack.envs import PackingEnv
@@ -38,6 +39,7 @@ from binpack.modules import (
     CandidateFeatures,
     CategoricalLogits,
     DiffusionLogits,
+    LogitsModule,
     MaskPredictor,
     TwinQCritic,
     ValueNetwork,
@@ -91,14 +93,19 @@ def agent_dims(env: PackingEnv) -> dict:
 
 
 def build_agent(agent_cfg: dict, dims: dict):
-    """The actor (a ``ProbabilisticActor`` over binpack's logits module) and its critic (the
+    """The actor (a ``ProbabilisticActor`` over a logits module) and its critic (the
     twin Q critic of SAC, or with ``critic: value`` the state-value network of PPO) from an
     ``agent`` config and :func:`agent_dims`. Keys absent from the config take the
-    constructors' defaults."""
+    constructors' defaults. ``name``: ``diffusion``, ``categorical``, or a
+    :class:`~binpack.modules.LogitsModule` subclass of one's own by import path
+    (``"package.module:Class"``), built with the env's shape, ``planes``, ``mask_mode``,
+    ``prior_scale``, the mask predictor (of width ``embedding``) when ``mask_predictor`` is set,
+    and its own keyword arguments, ``options``; the critic is built from ``channels``,
+    ``embedding`` and ``critic_hidden`` as for the other two."""
     agent_cfg = dict(_plain(agent_cfg))
     name = agent_cfg.get("name")
-    if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; expected one of {AGENTS}")
+    if name not in AGENTS and not is_import_path(name):
+        raise ValueError(f"unknown agent {name!r}; expected one of {AGENTS} or 'module:Class' (a LogitsModule)")
     network = {key: agent_cfg[key] for key in ("channels", "embedding") if key in agent_cfg}
     shape = {key: dims[key] for key in ("container", "orientations", "action_mode", "num_candidates", "lookahead")}
     planes = {"planes": tuple(agent_cfg["planes"]) if "planes" in agent_cfg else (), "side_range": dims.get("side_range")}
@@ -108,8 +115,15 @@ def build_agent(agent_cfg: dict, dims: dict):
         actor_options["mask_predictor"] = MaskPredictor(network.get("embedding", 256), actions)
     if name == "diffusion":
         logits = DiffusionLogits(**shape, **planes, **network, **actor_options, **dict(agent_cfg.get("diffusion", {})))
-    else:
+    elif name == "categorical":
         logits = CategoricalLogits(**shape, **planes, **network, **actor_options)
+    else:  # one's own: LogitsModule's options and its own (agent.options)
+        cls = class_from_path(name, LogitsModule, "agent")
+        actor_options.pop("hidden", None)
+        try:
+            logits = cls(**shape, **planes, **actor_options, **dict(agent_cfg.get("options", {})))
+        except TypeError as error:
+            raise ValueError(f"agent {name!r} (agent.options {dict(agent_cfg.get('options', {}))}): {error}") from None
     critic_network = dict(network, **({"hidden": agent_cfg["critic_hidden"]} if "critic_hidden" in agent_cfg else {}))
     twin_options = {"shared_encoder": agent_cfg["shared_critic_encoder"]} if "shared_critic_encoder" in agent_cfg else {}
     kind = agent_cfg.get("critic", "twin_q")

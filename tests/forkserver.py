@@ -22,6 +22,10 @@ import sys
 PRELOAD = ("binpack.train", "binpack.evaluate", "binpack.compare")
 
 
+def _entries(python_path: str) -> list[str]:
+    return [os.path.abspath(entry) for entry in python_path.split(os.pathsep) if entry]
+
+
 def _run_child(request: dict) -> None:
     """In the forked child: become the requested command line, run it, exit as Python would."""
     import atexit
@@ -29,6 +33,10 @@ def _run_child(request: dict) -> None:
     import traceback
 
     os.chdir(request["cwd"])
+    # the interpreter's own path, with the command's PYTHONPATH in place of the server's (and of
+    # the server's folder, which an import may have added again)
+    own = {*_entries(os.environ.get("PYTHONPATH", "")), os.path.dirname(os.path.abspath(__file__))}
+    sys.path[:] = ["", *_entries(request["env"].get("PYTHONPATH", "")), *(p for p in sys.path if p not in own)]
     os.environ.clear()
     os.environ.update(request["env"])
     for fd, path, flags in ((0, os.devnull, os.O_RDONLY), (1, request["stdout"], os.O_WRONLY | os.O_CREAT | os.O_TRUNC),

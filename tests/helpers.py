@@ -14,6 +14,7 @@ from pathlib import Path
 import torch
 
 from binpack.heuristics import Heuristic
+from binpack.modules import LogitsModule
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -89,3 +90,16 @@ class LowestFirst(Heuristic):
     def score(self, p):
         L, W, _ = p.container
         return p.z.expand(p.shape) + (p.grid("x") * W + p.grid("y")).expand(p.shape) / (L * W)
+
+
+class CandidateMLP(LogitsModule):
+    """A logits network of a user's own, for the tests that name one by import path
+    (``agent.name=helpers:CandidateMLP``): an MLP of ``width`` units on each candidate's
+    placement (position and oriented sides), no state embedding."""
+
+    def __init__(self, width: int = 8, **options):
+        super().__init__(**options)
+        self.score = torch.nn.Sequential(torch.nn.Linear(6, width), torch.nn.ReLU(), torch.nn.Linear(width, 1))
+
+    def raw_logits(self, td, observation, train):
+        return self.score(observation.candidates.float()).squeeze(-1), None

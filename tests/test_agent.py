@@ -21,6 +21,7 @@ from binpack.modules import (
     TwinQCritic,
     ValueNetwork,
     candidate_placement_features,
+    logits_module_of,
     make_actor,
     state_planes,
 )
@@ -659,3 +660,28 @@ def test_a_logits_network_of_ones_own_acts_and_trains_through_make_actor_and_the
     losses["loss_actor"].backward()
     assert all(torch.isfinite(v).all() for v in losses.values())
     assert logits.score.weight.grad.abs().sum() > 0
+
+
+def test_an_agent_of_ones_own_is_built_by_import_path_with_its_own_options():
+    from helpers import CandidateMLP
+
+    env = PackingEnv(batch_size=3, items="rs", orientations=2, action_mode="candidates", num_candidates=16, seed=1)
+    agent = {"name": "helpers:CandidateMLP", "channels": [4], "embedding": 8, "critic_hidden": 8,
+             "mask_predictor": False, "options": {"width": 5}}
+    actor, critic = build_agent(agent, agent_dims(env))
+    logits = logits_module_of(actor)
+    assert type(logits) is CandidateMLP and logits.score[0].out_features == 5
+    assert isinstance(critic, TwinQCritic)
+    assert actor(env.reset())["action"].shape == (3,)
+    _, value = build_agent({**agent, "critic": "value"}, agent_dims(env))
+    assert isinstance(value, ValueNetwork)
+    for name, options, message in [
+        ("helpers:CandidateMLP", {"depth": 2}, r"agent 'helpers:CandidateMLP' \(agent.options \{'depth': 2\}\): "
+                                               r".*unexpected keyword argument 'depth'"),
+        ("helpers:LowestFirst", {}, "agent 'helpers:LowestFirst': helpers.LowestFirst is not a subclass of "
+                                    "binpack's LogitsModule"),
+        ("no_such_package.nets:Net", {}, "agent 'no_such_package.nets:Net': cannot import 'no_such_package.nets'"),
+        ("mlp", {}, r"unknown agent 'mlp'; expected one of \('diffusion', 'categorical'\) or 'module:Class'"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            build_agent({**agent, "name": name, "options": options}, agent_dims(env))

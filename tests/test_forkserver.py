@@ -48,3 +48,16 @@ def test_a_module_sees_its_own_argv_and_a_timeout_kills_it(tmp_path):
     with pytest.raises(subprocess.TimeoutExpired):
         run_python(["-m", "probe", "sleep"], cwd=tmp_path, timeout=2)
     assert run_python(["-m", "probe", "code"], cwd=tmp_path, timeout=60).returncode == 3  # the server goes on
+
+
+def test_a_command_imports_from_its_own_pythonpath(tmp_path):
+    (tmp_path / "lib").mkdir()
+    (tmp_path / "lib" / "own_module.py").write_text("WHERE = 'lib'\n")
+    code = "import own_module, sys; print(own_module.WHERE)"
+    (tmp_path / "probe.py").write_text(code)
+    env = {"PYTHONPATH": str(tmp_path / "lib"), "PATH": "/usr/bin:/bin"}
+    expected = subprocess.run([sys.executable, "probe.py"], capture_output=True, text=True, cwd=tmp_path, env=env)
+    forked = run_python(["probe.py"], cwd=tmp_path, env=env, timeout=60)
+    assert (forked.returncode, forked.stdout) == (expected.returncode, expected.stdout) == (0, "lib\n")
+    without = run_python(["probe.py"], cwd=tmp_path, env={"PATH": "/usr/bin:/bin"}, timeout=60)
+    assert without.returncode == 1 and "No module named 'own_module'" in without.stderr

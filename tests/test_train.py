@@ -41,8 +41,8 @@ def experiment_script(name: str):
         sys.path.remove(str(ROOT / "experiments"))
 
 
-def train(run_dir, *overrides, timeout=300):
-    return run_python(["-m", "binpack.train", f"hydra.run.dir={run_dir}", *TINY, *overrides], timeout=timeout)
+def train(run_dir, *overrides, timeout=300, env=None):
+    return run_python(["-m", "binpack.train", f"hydra.run.dir={run_dir}", *TINY, *overrides], timeout=timeout, env=env)
 
 
 @pytest.mark.slow
@@ -71,6 +71,29 @@ def test_tiny_training_run_writes_a_checkpoint_that_round_trips_and_resumes(tmp_
     assert second["wall_s"] > first["wall_s"]  # wall time accumulates over the resume
     steps = [int(line.split(",")[0]) for line in (run / "logs" / "csv" / "scalars" / "updates.csv").read_text().split()]
     assert steps == sorted(set(steps)), "a resumed run logs each step once"
+
+
+@pytest.mark.slow
+def test_the_app_trains_and_evaluates_a_network_of_ones_own_named_by_import_path(tmp_path):
+    """``agent.name=module:Class`` (a LogitsModule) with its own ``agent.options``; the checkpoint
+    records the path, so evaluating it needs the module importable, and says so when it is not."""
+    own = {**os.environ, "PYTHONPATH": str(ROOT / "tests")}
+    run = tmp_path / "run"
+    result = train(run, "env=rs", "agent=categorical", "agent.name=helpers:CandidateMLP", "+agent.options.width=4",
+                   "agent.mask_predictor=false", *CANDIDATES, "collector.total_frames=64",
+                   "final_evaluation.num_sequences=2", "final_evaluation.latency_decisions=2", env=own)
+    assert result.returncode == 0, result.stderr[-3000:]
+    agent = load_checkpoint(run / "final.pt")["agent"]
+    assert (agent["name"], agent["options"]) == ("helpers:CandidateMLP", {"width": 4})
+    assert json.loads((run / "evaluation" / "summary.json").read_text())["num_sequences"] == 2
+    evaluate = ["-m", "binpack.evaluate", f"policy={run / 'final.pt'}", "env=rs", "eval.num_sequences=2",
+                "eval.latency_decisions=0", "eval.progress=false"]
+    assert run_python([*evaluate, f"eval.out={tmp_path / 'own'}"], env=own, timeout=300).returncode == 0
+    without = {key: value for key, value in os.environ.items() if key != "PYTHONPATH"}
+    refused = run_python([*evaluate, f"eval.out={tmp_path / 'without'}"], env=without, timeout=300)
+    assert refused.returncode == 2
+    assert "agent 'helpers:CandidateMLP': cannot import 'helpers'" in refused.stderr
+    assert not (tmp_path / "without").exists()
 
 
 @pytest.mark.slow

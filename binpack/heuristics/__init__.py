@@ -17,6 +17,7 @@ Example:
 
 import inspect
 
+from binpack.checks import class_from_path, is_import_path
 from binpack.heuristics.base import Heuristic, Placements, item_types_of
 from binpack.heuristics.ems import LSAH, MACS, BoundaryRule, OnlineBPH, Spaces, empty_maximal_spaces
 from binpack.heuristics.grid import BestFit, DeepestBottomLeft, FirstFit, HeightMapMinimization, RandomFeasible
@@ -46,8 +47,7 @@ def is_heuristic_spec(spec: str) -> bool:
     >>> is_heuristic_spec("best_fit"), is_heuristic_spec("mypackage.rules:LowestFirst"), is_heuristic_spec("a.pt")
     (True, True, False)
     """
-    module, _, attribute = str(spec).partition(":")
-    return spec in HEURISTICS or (bool(module) and attribute.isidentifier() and "/" not in module)
+    return spec in HEURISTICS or is_import_path(spec)
 
 
 def heuristic_class(spec: str) -> type[Heuristic]:
@@ -56,17 +56,7 @@ def heuristic_class(spec: str) -> type[Heuristic]:
         return HEURISTICS[spec]
     if not is_heuristic_spec(spec):
         raise ValueError(f"unknown heuristic {spec!r}; expected one of {sorted(HEURISTICS)} or 'module:Class'")
-    import importlib
-
-    module_name, _, attribute = spec.partition(":")
-    try:
-        module = importlib.import_module(module_name)
-    except ImportError as error:
-        raise ValueError(f"heuristic {spec!r}: cannot import {module_name!r} ({error})") from None
-    cls = getattr(module, attribute, None)
-    if not (isinstance(cls, type) and issubclass(cls, Heuristic)):
-        raise ValueError(f"heuristic {spec!r}: {module_name}.{attribute} is not a subclass of binpack's Heuristic")
-    return cls
+    return class_from_path(spec, Heuristic, "heuristic")
 
 
 def make_heuristic(name: str, env, **kwargs) -> Heuristic:

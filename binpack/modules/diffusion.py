@@ -170,8 +170,6 @@ class SetDenoiser(nn.Module):
         return self.body(self.x_in(inputs) + per_candidate + times).squeeze(-1)
 
 
-
-
 class DiffusionLogits(LogitsModule):
     """Diffusion policy logits over the env's discrete actions (see the module docstring).
 
