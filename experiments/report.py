@@ -274,9 +274,14 @@ LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (
     "paper-rs-seed1-small-fast": "`scale_small`, 512 envs per batch and batch 1024, seed 1",
     "paper-rs-seed1-chain2": "`scale_diffusion`, a 2-step training chain and batch 512, seed 1",
     "paper-rs-seed2-chain2": "`scale_diffusion`, a 2-step training chain and batch 512, seed 2",
+    "paper-rs-seed1-chain2-lr": "the 2-step chain, actor learning rate 1e-4 instead of 3e-4, seed 1",
+    "paper-rs-seed1-chain2-anneal": "the 2-step chain, every rate decaying linearly to 0 from 200k frames, seed 1",
+    "paper-rs-seed1-chain2-act2": "the 2-step chain, acting with it too (DDIM 2 instead of 5), seed 1",
+    "paper-rs-seed2-chain2-act2": "the 2-step chain, acting with it too (DDIM 2 instead of 5), seed 2",
 }
 SMALL_SEEDS = {**SEEDS, "`scale_small` seeds 0-2": ("paper-rs-small", "paper-rs-seed1-small", "paper-rs-seed2-small"),
-               "2-step chain, batch 512, seeds 1-2": ("paper-rs-seed1-chain2", "paper-rs-seed2-chain2")}
+               "2-step chain, batch 512, seeds 1-2": ("paper-rs-seed1-chain2", "paper-rs-seed2-chain2"),
+               "2-step chain acting with it, seeds 1-2": ("paper-rs-seed1-chain2-act2", "paper-rs-seed2-chain2-act2")}
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
 ZHAO_CHECKPOINTS = (0, 200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_200_000, 2_400_000)
 

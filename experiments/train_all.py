@@ -56,7 +56,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-cut2-ppo-diffusion-distil10": 300_000,
           "zhao2-cut1-ppo-diffusion-critic": 400_000, "zhao2-cut1-ppo-diffusion-critic-greedy": 400_000,
           "zhao2-cut1-ppo-diffusion-transfer-long": 1_200_000, "paper-rs-seed1-chain2": 600_000,
-          "paper-rs-seed2-chain2": 600_000}
+          "paper-rs-seed2-chain2": 600_000, "paper-rs-seed1-chain2-lr": 600_000, "paper-rs-seed1-chain2-anneal": 600_000,
+          "paper-rs-seed1-chain2-act2": 600_000, "paper-rs-seed2-chain2-act2": 600_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -99,6 +100,14 @@ def runs() -> dict[str, list[str]]:
     for seed in (1, 2):
         table[f"paper-rs-seed{seed}-chain2"] = [*table[f"paper-rs-seed{seed}"], "agent.diffusion.train_steps=2",
                                                 "optim.batch_size=512"]
+    # keeping that chain's early learning: a third of the actor's learning rate, or every rate
+    # decaying linearly from 200,000 frames, where the chain2 runs validated best
+    table["paper-rs-seed1-chain2-lr"] = [*table["paper-rs-seed1-chain2"], "optim.actor_lr=1.0e-4"]
+    table["paper-rs-seed1-chain2-anneal"] = [*table["paper-rs-seed1-chain2"], "optim.anneal_from_frames=200000"]
+    # or acting with the chain it is trained through (2 DDIM steps, not 5)
+    for seed in (1, 2):
+        table[f"paper-rs-seed{seed}-chain2-act2"] = [*table[f"paper-rs-seed{seed}-chain2"],
+                                                     "agent.diffusion.sample_steps=2"]
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]
