@@ -104,7 +104,11 @@ def class_from_path(spec: str, base: type, what: str) -> type:
         module = importlib.import_module(module_name)
     except ImportError as error:
         raise ValueError(f"{what} {spec!r}: cannot import {module_name!r} ({error})") from None
-    cls = getattr(module, attribute, None)
+    except Exception as error:  # the module's own code failed
+        raise ValueError(f"{what} {spec!r}: importing {module_name!r} raised {type(error).__name__}: {error}") from None
+    if not hasattr(module, attribute):
+        raise ValueError(f"{what} {spec!r}: module {module_name!r} has no attribute {attribute!r}")
+    cls = getattr(module, attribute)
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise ValueError(f"{what} {spec!r}: {module_name}.{attribute} is not a subclass of binpack's {base.__name__}")
     return cls

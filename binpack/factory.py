@@ -25,6 +25,7 @@ import os
 import signal
 import socket
 import threading
+from collections.abc import Mapping
 from pathlib import Path
 
 import torch
@@ -43,6 +44,7 @@ from binpack.modules import (
     MaskPredictor,
     TwinQCritic,
     ValueNetwork,
+    logits_module_of,
     make_actor,
 )
 from binpack.modules.policy import num_actions
@@ -96,16 +98,25 @@ def build_agent(agent_cfg: dict, dims: dict):
     """The actor (a ``ProbabilisticActor`` over a logits module) and its critic (the
     twin Q critic of SAC, or with ``critic: value`` the state-value network of PPO) from an
     ``agent`` config and :func:`agent_dims`. Keys absent from the config take the
-    constructors' defaults. ``name``: ``diffusion``, ``categorical``, or a
-    :class:`~binpack.modules.LogitsModule` subclass of one's own by import path
-    (``"package.module:Class"``), built with the env's shape, ``planes``, ``mask_mode``,
-    ``prior_scale``, the mask predictor (of width ``embedding``) when ``mask_predictor`` is set,
-    and its own keyword arguments, ``options``; the critic is built from ``channels``,
-    ``embedding`` and ``critic_hidden`` as for the other two."""
+    constructors' defaults (``mask_predictor``: none). ``name``: ``diffusion``, ``categorical``,
+    or a :class:`~binpack.modules.LogitsModule` subclass of one's own by import path
+    (``"package.module:Class"``), called with the env's shape (``container``, ``orientations``,
+    ``action_mode``, ``num_candidates``, ``lookahead``), ``planes``, ``side_range``,
+    ``mask_mode``, ``prior_scale``, ``mask_predictor`` (of width ``embedding``) when set, and
+    the mapping ``options`` (its own keyword arguments; refused for the two built-in agents,
+    which ignore ``options`` and take their widths from ``hidden``, unused by one's own): its
+    ``__init__`` passes what it does not use on to ``LogitsModule.__init__``. The critic is
+    built from ``channels``, ``embedding`` and ``critic_hidden`` for all three."""
     agent_cfg = dict(_plain(agent_cfg))
     name = agent_cfg.get("name")
     if name not in AGENTS and not is_import_path(name):
         raise ValueError(f"unknown agent {name!r}; expected one of {AGENTS} or 'module:Class' (a LogitsModule)")
+    own_options = agent_cfg.get("options") or {}
+    if not isinstance(own_options, Mapping):
+        raise ValueError(f"agent.options must be a mapping of keyword arguments, got {own_options!r}")
+    if own_options and name in AGENTS:
+        raise ValueError(f"agent.options {dict(own_options)} are for an agent of one's own (agent.name=module:Class); "
+                         f"the {name} agent takes its settings as agent.* keys")
     network = {key: agent_cfg[key] for key in ("channels", "embedding") if key in agent_cfg}
     shape = {key: dims[key] for key in ("container", "orientations", "action_mode", "num_candidates", "lookahead")}
     planes = {"planes": tuple(agent_cfg["planes"]) if "planes" in agent_cfg else (), "side_range": dims.get("side_range")}
@@ -121,9 +132,9 @@ def build_agent(agent_cfg: dict, dims: dict):
         cls = class_from_path(name, LogitsModule, "agent")
         actor_options.pop("hidden", None)
         try:
-            logits = cls(**shape, **planes, **actor_options, **dict(agent_cfg.get("options", {})))
+            logits = cls(**shape, **planes, **actor_options, **own_options)
         except TypeError as error:
-            raise ValueError(f"agent {name!r} (agent.options {dict(agent_cfg.get('options', {}))}): {error}") from None
+            raise ValueError(f"agent {name!r} (agent.options {dict(own_options)}): {error}") from None
     critic_network = dict(network, **({"hidden": agent_cfg["critic_hidden"]} if "critic_hidden" in agent_cfg else {}))
     twin_options = {"shared_encoder": agent_cfg["shared_critic_encoder"]} if "shared_critic_encoder" in agent_cfg else {}
     kind = agent_cfg.get("critic", "twin_q")
@@ -150,6 +161,20 @@ def agent_config(cfg) -> dict:
 
 def make_agent(cfg, env: PackingEnv):
     return build_agent(agent_config(cfg), agent_dims(env))
+
+
+def check_agent_acts(actor, env: PackingEnv) -> None:
+    """Act once on ``env``'s first observation, so that a network of one's own that does not fit
+    the env (wrong logits, a candidates network in grid mode) fails with a ``ValueError`` naming
+    it before a run starts, not inside a collector."""
+    name = type(logits_module_of(actor)).__name__
+    try:
+        with torch.no_grad():
+            actor(env.reset())
+    except Exception as error:
+        problem = " ".join(str(error).split())[:400]
+        raise ValueError(f"agent {name} fails on the env's first observation ({type(error).__name__}: {problem})"
+                         ) from None
 
 
 def make_loss(cfg, actor, critic):

@@ -47,12 +47,13 @@ from omegaconf import OmegaConf
 
 from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
 from binpack.config import RESUME_KEYS, env_kwargs
-from binpack.checks import require_in_range, require_int
+from binpack.checks import is_import_path, require_in_range, require_int
 from binpack.evaluate import exit_on_bad_input
 from binpack.rollout import run_episodes
 from binpack.factory import (
     agent_config,
     anneal_learning_rates,
+    check_agent_acts,
     learner_autocast,
     make_advantage,
     make_agent,
@@ -228,9 +229,15 @@ def run_config(cfg, probe) -> dict:
     return {**env_kwargs(cfg.env), "container": list(probe.container), "items": cfg.env["items"]}
 
 
-def check_resume(trained: dict, current: dict, path: Path) -> None:
+def check_resume(payload: dict, env_config: dict, agent: dict, path: Path) -> None:
+    """A ``CheckpointError`` unless the checkpoint at ``path`` (its ``payload``) was trained with
+    the networks of ``agent`` and in the env settings ``env_config`` (``RESUME_KEYS``)."""
+    changed = differences(trained_networks(payload["agent"]), trained_networks(agent), "agent")
+    if changed:
+        raise CheckpointError(f"{path}: the run was trained with another agent (checkpoint vs now): "
+                              f"{', '.join(changed)}; resume with the same agent or train in a new folder")
     for key in RESUME_KEYS:
-        want, have = trained.get(key), current.get(key)
+        want, have = payload["env"].get(key), env_config.get(key)
         if key == "container":
             want, have = list(want or []), list(have)
         if want != have:
@@ -309,6 +316,8 @@ def train(cfg, run_dir: Path) -> dict:
                                                                 initialise=bool(cfg.init_from) and not resuming)
     optimizers = make_optimizers(cfg, loss)
     agent = agent_config(cfg)
+    if is_import_path(agent["name"]):
+        check_agent_acts(actor, make_env(cfg, batch_size=2))
     progress = {"frames": 0, "updates": 0, "sampled": 0, "episodes": 0, "best_validation": -1.0, "wall_s": 0.0}
     if source is not None:
         progress["init_from"] = source
@@ -316,7 +325,7 @@ def train(cfg, run_dir: Path) -> dict:
     full_config = OmegaConf.to_container(cfg, resolve=True)
     if resuming:
         payload = load_checkpoint(checkpoint_path)
-        check_resume(payload["env"], env_config, checkpoint_path)
+        check_resume(payload, env_config, agent, checkpoint_path)
         payload_weights(payload, actor, critic, loss, optimizers)
         progress.update(payload["progress"])
         if "rng" in payload:
@@ -362,6 +371,15 @@ def make_networks(cfg, probe, initialise: bool):
     return actor, critic, loss, target_updater, source
 
 
+def trained_networks(agent: dict) -> dict:
+    """What of an agent config its weights depend on: all of it but the chain's acting options
+    (and an empty ``options``, which checkpoints from before that key lack)."""
+    config = {key: value for key, value in agent.items() if key != "options" or value}
+    if "diffusion" in config:
+        config["diffusion"] = {k: v for k, v in config["diffusion"].items() if k not in ACTING_OPTIONS}
+    return config
+
+
 def differences(want: dict, have: dict, prefix: str) -> list[str]:
     """``prefix.key (want vs have)`` for every nested key where two config dicts differ."""
     found = []
@@ -387,11 +405,7 @@ def init_weights(path, actor, critic, agent: dict, env_config: dict) -> dict:
     except CheckpointError as error:
         raise CheckpointError(f"init_from={error}") from None
 
-    def chain_networks(config: dict) -> dict:
-        diffusion = {k: v for k, v in config.get("diffusion", {}).items() if k not in ACTING_OPTIONS}
-        return {**config, "diffusion": diffusion} if "diffusion" in config else dict(config)
-
-    mismatched = differences(chain_networks(payload["agent"]), chain_networks(agent), "agent")
+    mismatched = differences(trained_networks(payload["agent"]), trained_networks(agent), "agent")
     if mismatched:
         raise CheckpointError(f"init_from={path}: the checkpoint's agent differs from this run's (checkpoint vs run): "
                               + ", ".join(mismatched))

@@ -57,7 +57,8 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-cut1-ppo-diffusion-critic": 400_000, "zhao2-cut1-ppo-diffusion-critic-greedy": 400_000,
           "zhao2-cut1-ppo-diffusion-transfer-long": 1_200_000, "paper-rs-seed1-chain2": 600_000,
           "paper-rs-seed2-chain2": 600_000, "paper-rs-seed1-chain2-lr": 600_000, "paper-rs-seed1-chain2-anneal": 600_000,
-          "paper-rs-seed1-chain2-act2": 600_000, "paper-rs-seed2-chain2-act2": 600_000}
+          "paper-rs-seed1-chain2-act2": 600_000, "paper-rs-seed2-chain2-act2": 600_000,
+          "paper-rs-chain2": 2_400_000, "paper-rs-chain2-act2": 2_400_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -108,6 +109,10 @@ def runs() -> dict[str, list[str]]:
     for seed in (1, 2):
         table[f"paper-rs-seed{seed}-chain2-act2"] = [*table[f"paper-rs-seed{seed}-chain2"],
                                                      "agent.diffusion.sample_steps=2"]
+    # the 2-step chain over the shipped run's 2.4M frames, from its seed: whether it recovers from
+    # its fall as the shipped configuration recovers from its early dip
+    table["paper-rs-chain2"] = [*table["paper-rs"], "agent.diffusion.train_steps=2", "optim.batch_size=512"]
+    table["paper-rs-chain2-act2"] = [*table["paper-rs-chain2"], "agent.diffusion.sample_steps=2"]
     table["ppo-paper-rs"] = ["+experiment=scale_ppo", "agent=categorical", "env=rs", *SETTINGS["paper"]]
     for dataset in ("rs", "cut1", "cut2"):
         table[f"zhao2-{dataset}"] = [*diffusion, f"env={dataset}", *SETTINGS["zhao2"]]

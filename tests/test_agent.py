@@ -682,6 +682,39 @@ def test_an_agent_of_ones_own_is_built_by_import_path_with_its_own_options():
                                     "binpack's LogitsModule"),
         ("no_such_package.nets:Net", {}, "agent 'no_such_package.nets:Net': cannot import 'no_such_package.nets'"),
         ("mlp", {}, r"unknown agent 'mlp'; expected one of \('diffusion', 'categorical'\) or 'module:Class'"),
+        ("helpers:CandidateMLP", 3, "agent.options must be a mapping of keyword arguments, got 3"),
+        ("categorical", {"width": 4}, r"agent.options \{'width': 4\} are for an agent of one's own"),
     ]:
         with pytest.raises(ValueError, match=message):
             build_agent({**agent, "name": name, "options": options}, agent_dims(env))
+
+
+def test_an_agent_that_does_not_fit_its_env_is_refused_by_name_when_it_first_acts():
+    from helpers import CandidateMLP
+
+    from binpack.factory import check_agent_acts
+
+    class FiveLogits(CandidateMLP):
+        def raw_logits(self, td, observation, train):
+            return super().raw_logits(td, observation, train)[0][:, :5], None
+
+    class OneColumn(CandidateMLP):  # (N, 1) would broadcast over every action, silently
+        def raw_logits(self, td, observation, train):
+            return super().raw_logits(td, observation, train)[0][:, :1], None
+
+    candidates = PackingEnv(batch_size=2, items="rs", orientations=2, action_mode="candidates", num_candidates=16)
+    grid = PackingEnv(batch_size=2, items="rs", orientations=2)
+    shape = dict(container=(10, 10, 10), orientations=2, action_mode="candidates", num_candidates=16)
+    check_agent_acts(make_actor(CandidateMLP(**shape)), candidates)
+    for logits, env, message in [
+        (FiveLogits(**shape), candidates, r"agent FiveLogits fails on the env's first observation \(ValueError: "
+                                          r"FiveLogits.raw_logits returned logits of shape \(2, 5\); the env's "
+                                          r"actions need \(2, 16\)"),
+        (OneColumn(**shape), candidates, r"OneColumn.raw_logits returned logits of shape \(2, 1\)"),
+        (CandidateMLP(**shape, mask_predictor=MaskPredictor(8, 16)), candidates,
+         r"CandidateMLP.raw_logits returned no embedding \(None\), which its mask predictor reads"),
+        (CandidateMLP(**{**shape, "action_mode": "grid"}), grid,
+         r"agent CandidateMLP fails on the env's first observation \(AttributeError: 'NoneType'"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            check_agent_acts(make_actor(logits), env)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from binpack.checks import is_int, require_finite, require_in_range, require_int
+from binpack.checks import class_from_path, is_int, require_finite, require_in_range, require_int
 
 
 @pytest.mark.parametrize("value, expected", [
@@ -56,3 +56,21 @@ def test_the_checks_and_the_physics_check_import_without_torch():
     code = "import sys, binpack.checks, binpack.physics; print(sorted({'torch', 'torchrl'} & set(sys.modules)))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_class_from_path_names_what_went_wrong(tmp_path, monkeypatch):
+    (tmp_path / "raises_on_import.py").write_text("x = 1 / 0\n")
+    (tmp_path / "rules.py").write_text("class Rule(int):\n    pass\n\nclass Other:\n    pass\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert class_from_path("rules:Rule", int, "rule") is __import__("rules").Rule
+    for spec, message in [
+        ("raises_on_import:X", "rule 'raises_on_import:X': importing 'raises_on_import' raised ZeroDivisionError: "
+                               "division by zero"),
+        ("rules:Rul", "rule 'rules:Rul': module 'rules' has no attribute 'Rul'"),
+        ("rules:Other", "rule 'rules:Other': rules.Other is not a subclass of binpack's int"),
+        ("no_such_module_here:X", "rule 'no_such_module_here:X': cannot import 'no_such_module_here' "
+                                  "(No module named 'no_such_module_here')"),
+    ]:
+        with pytest.raises(ValueError) as error:
+            class_from_path(spec, int, "rule")
+        assert str(error.value) == message

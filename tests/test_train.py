@@ -94,6 +94,18 @@ def test_the_app_trains_and_evaluates_a_network_of_ones_own_named_by_import_path
     assert refused.returncode == 2
     assert "agent 'helpers:CandidateMLP': cannot import 'helpers'" in refused.stderr
     assert not (tmp_path / "without").exists()
+    # the same folder with other networks: refused, the run's files untouched
+    before = (run / "checkpoint.pt").read_bytes()
+    other = train(run, "env=rs", "agent=categorical", "agent.name=helpers:CandidateMLP", "+agent.options.width=3",
+                  "agent.mask_predictor=false", *CANDIDATES, "collector.total_frames=128", env=own)
+    assert other.returncode == 2
+    assert ("the run was trained with another agent (checkpoint vs now): agent.options.width (4 vs 3)"
+            in other.stderr.splitlines()[-1])
+    assert (run / "checkpoint.pt").read_bytes() == before
+    grid = train(tmp_path / "grid", "env=rs", "agent=categorical", "agent.name=helpers:CandidateMLP",
+                 "agent.mask_predictor=false", "agent.planes=[]", "collector.total_frames=64", env=own)
+    assert grid.returncode == 2
+    assert "agent CandidateMLP fails on the env's first observation (AttributeError" in grid.stderr.splitlines()[-1]
 
 
 @pytest.mark.slow

@@ -125,7 +125,11 @@ class LogitsModule(PackingModule):
 
     def raw_logits(self, td: TensorDictBase, observation, train: bool) -> tuple[torch.Tensor, torch.Tensor]:
         """Unmasked logits (N, A) and the flat embedding (N, E) of a flat tensordict (the
-        embedding feeds the mask predictor only: a network without one may return None)."""
+        embedding feeds the mask predictor only: a network without one may return None).
+        ``observation`` (:class:`~binpack.modules.encoder.Observation`): ``planes`` (N, C, L, W),
+        and in candidates mode ``candidates`` (N, K, 6: position and oriented sides) and
+        ``candidate_features`` (N, K, F), None in grid mode; ``train``: the call is the
+        loss's (for the diffusion actor, the chain gradients go through), not acting."""
         raise NotImplementedError
 
     def compute(self, td: TensorDictBase, train: bool = False) -> dict[str, torch.Tensor]:
@@ -137,10 +141,17 @@ class LogitsModule(PackingModule):
 
     def finish(self, td: TensorDictBase, observation, raw: torch.Tensor, flat: torch.Tensor | None) -> dict:
         """Prior, mask prediction and masking of the raw logits."""
+        mask = td["action_mask"]
+        if not isinstance(raw, torch.Tensor) or raw.shape != mask.shape:
+            got = tuple(raw.shape) if isinstance(raw, torch.Tensor) else type(raw).__name__
+            raise ValueError(f"{type(self).__name__}.raw_logits returned logits of shape {got}; "
+                             f"the env's actions need {tuple(mask.shape)} (a batch of {self.num_actions} actions)")
+        if self.mask_predictor is not None and flat is None:
+            raise ValueError(f"{type(self).__name__}.raw_logits returned no embedding (None), which its mask "
+                             f"predictor reads: build it without one (agent.mask_predictor=false)")
         if self.prior_scale:
             raw = raw + self.prior_scale * observation.candidate_features[..., CONTACT_AREA]
         out = {}
-        mask = td["action_mask"]
         if self.mask_predictor is not None:
             out["feasibility_logits"] = self.mask_predictor(flat)
             if self.mask_mode == "predicted":

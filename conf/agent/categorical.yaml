@@ -1,5 +1,5 @@
 # The ablation: a plain categorical actor on the same encoder, critic and loss.
-name: categorical
+name: categorical           # or an agent of one's own: module:Class (a LogitsModule subclass)
 channels: [32, 64, 64]
 embedding: 256
 hidden: 128
@@ -10,3 +10,5 @@ planes: [mask]              # grid mode: per-orientation placement planes for th
 prior_scale: 0.0            # candidates mode: + prior_scale * contact fraction (best fit's score) on the logits
 mask_predictor: true
 mask_mode: "true"
+options: {}                 # an agent of one's own (name: module:Class, a LogitsModule): its keyword
+                            # arguments (+agent.options.width=64); refused for the built-in agents

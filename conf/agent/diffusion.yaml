@@ -10,6 +10,8 @@ planes: [mask]              # grid mode: per-orientation placement planes for th
 prior_scale: 0.0            # candidates mode: + prior_scale * contact fraction (best fit's score) on the logits
 mask_predictor: true        # the paper's feasibility-mask MLP (BCE against the true mask)
 mask_mode: "true"           # true | predicted | both
+options: {}                 # an agent of one's own (name: module:Class, a LogitsModule): its keyword
+                            # arguments (+agent.options.width=64); refused for the built-in agents
 diffusion:
   steps: 100                # T of the noise schedule (the paper: 100)
   schedule: linear          # linear | cosine
