@@ -58,7 +58,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao2-cut1-ppo-diffusion-transfer-long": 1_200_000, "paper-rs-seed1-chain2": 600_000,
           "paper-rs-seed2-chain2": 600_000, "paper-rs-seed1-chain2-lr": 600_000, "paper-rs-seed1-chain2-anneal": 600_000,
           "paper-rs-seed1-chain2-act2": 600_000, "paper-rs-seed2-chain2-act2": 600_000,
-          "paper-rs-chain2": 2_400_000, "paper-rs-chain2-act2": 2_400_000}
+          "paper-rs-chain2": 2_400_000, "paper-rs-chain2-act2": 2_400_000, "paper-rs-chain2-act2-long": 4_400_000}
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -67,7 +67,10 @@ FORKS = {"zhao-cut2-ppo-diffusion-anneal": ("zhao-cut2-ppo-diffusion", ["optim.a
          # RS was still rising when its rates reached 0: a warm restart, annealed again over 800,000 frames
          "zhao2-rs-ppo-diffusion-restart": ("zhao2-rs-ppo-diffusion", ["optim.anneal_from_frames=1400000"]),
          # scale_small continued to the frames it sees in the wall time of the shipped run's 2.4M
-         "paper-rs-small-long": ("paper-rs-small", [])}
+         "paper-rs-small-long": ("paper-rs-small", []),
+         # the 2-step chain acting with it, likewise to the frames of the shipped run's wall time
+         # (1.84 times its frames per second in profiling, as scale_small's 1.87)
+         "paper-rs-chain2-act2-long": ("paper-rs-chain2-act2", [])}
 # the frame from which a run's learning rates decay linearly to 0 at its budget
 ANNEAL_FROM = {"zhao2-rs-ppo-diffusion": 1_000_000, "zhao2-cut1-ppo-diffusion": 1_581_056,
                "zhao2-cut2-ppo-diffusion": 1_000_000}
