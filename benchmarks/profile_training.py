@@ -18,7 +18,8 @@ ratio so small that no update is made: what collecting alone costs). Then ``smal
 (``+experiment=scale_small``: 32 candidates, critic width 32, a 2-step training chain, batch
 512) and three steps further from it, each trained in experiments/README.md ("Less compute
 per frame"), and two steps back towards the tuned config (its 64 candidates; then its critic
-width too). ``--only`` times the named variants; ``--no-profile`` times ``tuned`` without
+width too), which leaves only its 2-step training chain and batch 512; and that one acting with the
+2-step chain too (DDIM 2 steps instead of 5). ``--only`` times the named variants; ``--no-profile`` times ``tuned`` without
 cProfile too.
 
     python benchmarks/profile_training.py --out benchmarks/results/profile.json
@@ -27,6 +28,9 @@ cProfile too.
         --out benchmarks/results/profile-small.json
     python benchmarks/profile_training.py --no-profile --frames 102400 --only tuned small "small, 64 candidates" \
         "small, 64 candidates, critic width 64" --out benchmarks/results/profile-small-k64.json
+    python benchmarks/profile_training.py --no-profile --frames 102400 --only tuned \
+        "small, 64 candidates, critic width 64" "small, 64 candidates, critic width 64, acting with 2 steps" \
+        --out benchmarks/results/profile-chain2.json
 """
 
 from __future__ import annotations
@@ -59,6 +63,9 @@ VARIANTS.update({"small": SMALL, "small, encoder (8, 16)": [*SMALL, "agent.chann
                  # back towards the tuned config: its 64 candidates, then its critic width too
                  "small, 64 candidates": [*SMALL, "env.num_candidates=64"],
                  "small, 64 candidates, critic width 64": [*SMALL, "env.num_candidates=64", "agent.critic_hidden=64"]})
+# the last step: the tuned config but for small's 2-step training chain and batch 512; then acting with that chain too
+VARIANTS["small, 64 candidates, critic width 64, acting with 2 steps"] = [
+    *VARIANTS["small, 64 candidates, critic width 64"], "agent.diffusion.sample_steps=2"]
 
 
 def run(frames: int, overrides: list[str], profile: bool) -> dict:

@@ -114,6 +114,7 @@ PAPER_RUNS = [("diffusion (shipped)", "paper-{d}", "tab:blue", "-"),
               ("diffusion, 2-step training chain, seed 1", "paper-{d}-seed1-chain2", "tab:red", ":"),
               ("2-step chain, actor lr 1e-4, seed 1", "paper-{d}-seed1-chain2-lr", "tab:red", "--"),
               ("2-step chain, acting with it too, seed 1", "paper-{d}-seed1-chain2-act2", "tab:red", "-."),
+              ("2-step chain, acting with it too, seed 0, to 4.4M", "paper-{d}-chain2-act2-long", "tab:red", "-"),
               ("categorical", "categorical-paper-{d}", "tab:orange", "-"),
               ("categorical, PPO", "ppo-paper-{d}", "tab:green", "-"),
               ("diffusion, PPO", "ppo-diffusion-paper-{d}", "tab:olive", "-")]

@@ -280,6 +280,7 @@ LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (
     "paper-rs-seed2-chain2-act2": "the 2-step chain, acting with it too (DDIM 2 instead of 5), seed 2",
     "paper-rs-chain2": "the 2-step chain and batch 512, seed 0 (the shipped run's), 2.4M frames",
     "paper-rs-chain2-act2": "the same, acting with the 2-step chain too, seed 0, 2.4M frames",
+    "paper-rs-chain2-act2-long": "`paper-rs-chain2-act2` continued to 4.4M frames (best at 3.8M)",
 }
 SMALL_SEEDS = {**SEEDS, "`scale_small` seeds 0-2": ("paper-rs-small", "paper-rs-seed1-small", "paper-rs-seed2-small"),
                "2-step chain, batch 512, seeds 1-2": ("paper-rs-seed1-chain2", "paper-rs-seed2-chain2"),
