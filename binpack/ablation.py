@@ -16,7 +16,7 @@ from pathlib import Path
 
 from binpack.compare import env_preset
 from binpack.config import env_kwargs
-from binpack.evaluate import evaluate, trained_env
+from binpack.evaluate import evaluate, test_file, trained_env
 
 
 def diffusion_steps_ablation(
@@ -38,7 +38,7 @@ def diffusion_steps_ablation(
             for scale in guidance:
                 options = {"sampler": "ddim", "sample_steps": int(count), "eta": float(eta),
                            "guidance_scale": float(scale)}
-                summary, _ = evaluate(str(checkpoint), env_config, preset["test_file"],
+                summary, _ = evaluate(str(checkpoint), env_config, test_file(preset),
                                       num_sequences=num_sequences, latency_decisions=latency_decisions,
                                       policy_options=options, progress=False)
                 rows.append({

@@ -112,3 +112,21 @@ def class_from_path(spec: str, base: type, what: str) -> type:
     if not (isinstance(cls, type) and issubclass(cls, base)):
         raise ValueError(f"{what} {spec!r}: {module_name}.{attribute} is not a subclass of binpack's {base.__name__}")
     return cls
+
+
+def require_device(name: str, value):
+    """``value`` as a ``torch.device``; ``ValueError`` naming ``name`` unless torch can use it
+    (a CUDA device must exist on this machine). Imports torch only when called.
+
+    >>> require_device("device", "cpu")
+    device(type='cpu')
+    """
+    import torch
+
+    try:
+        device = torch.device(value)
+    except (RuntimeError, TypeError):
+        raise ValueError(f"{name} must be a torch device (cpu, cuda, cuda:1, ...), got {value!r}") from None
+    if device.type == "cuda" and not (torch.cuda.is_available() and (device.index or 0) < torch.cuda.device_count()):
+        raise ValueError(f"{name}={device}: torch finds no such CUDA device ({torch.cuda.device_count()} available)")
+    return device

@@ -29,11 +29,13 @@ from binpack.evaluate import (
     UNKNOWN_POLICY,
     _check_overrides,
     check_added_keys,
+    check_eval_counts,
     evaluate,
     exit_on_bad_input,
     played_env_config,
     policy_sha256,
     resolve_path,
+    test_file,
     trained_env,
     write_evaluation,
 )
@@ -82,9 +84,9 @@ def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_d
             folder = runs_dir / dataset / policy.replace("/", "__")
             summary_path = folder / "summary.json"
             summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
-            kept = same_run(summary, policy, preset["test_file"], env_config, eval_options)
+            kept = same_run(summary, policy, test_file(preset), env_config, eval_options)
             if not kept:
-                summary, records = evaluate(policy, env_config, preset["test_file"], **eval_options)
+                summary, records = evaluate(policy, env_config, test_file(preset), **eval_options)
                 write_evaluation(folder, summary, records)
             rows.setdefault(policy, {})[dataset] = summary
             log.info("%-6s %-24s %5.1f%% %5.1f items  p99 %.2f ms%s", NAMES.get(dataset, dataset), policy,
@@ -123,7 +125,7 @@ def check_comparison(policies, datasets, eval_options: dict) -> None:
             example = "dbl" if name == "policies" else "rs"
             raise ValueError(f"{name} must be a non-empty list of names, e.g. {name}=[{example}]")
     for dataset in datasets:
-        env_preset(dataset)
+        test_file(env_preset(dataset))
     for policy in policies:
         if policy.endswith(".pt") and resolve_path(policy).is_file():
             continue
@@ -135,6 +137,7 @@ def check_comparison(policies, datasets, eval_options: dict) -> None:
     unknown = sorted(set(eval_options) - set(accepted))
     if unknown:
         raise ValueError(f"unknown eval options {unknown}; expected some of {accepted}")
+    check_eval_counts(eval_options)
     latency = eval_options.get("latency_decisions", parameters["latency_decisions"].default)
     if isinstance(latency, bool) or not isinstance(latency, int) or latency < 1:
         raise ValueError(f"eval.latency_decisions must be an int >= 1 (the table reports p99), got {latency!r}")

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import shutil
 import sys
 from pathlib import Path
 
@@ -61,7 +62,9 @@ def short_training(frames: int, overrides: list[str]) -> dict:
             "+experiment=scale_diffusion", "env=rs", f"collector.total_frames={frames}", "collector.init_frames=4096",
             f"validation.every_frames={max(frames // 3, 1)}", "validation.num_sequences=50", "logger.wandb=false",
             "logger.log_every=8", "resume=false", *overrides])
-    return train(cfg, OUT / "training")
+    run_dir = OUT / "training"
+    shutil.rmtree(run_dir, ignore_errors=True)  # the demo's own folder: each demo trains afresh
+    return train(cfg, run_dir)
 
 
 def main(argv: list[str] | None = None) -> None:

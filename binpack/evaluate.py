@@ -26,6 +26,7 @@ Library use (no Hydra):
 from __future__ import annotations
 
 import contextlib
+import filecmp
 import hashlib
 import json
 import logging
@@ -63,12 +64,35 @@ CONFIG_DIR = RESOURCE_ROOT / "conf"
 
 def resolve_path(path: str | os.PathLike) -> Path:
     """A path as given, or relative to :data:`RESOURCE_ROOT` (the repository root, or the installed
-    package, which ships ``data/test``) when it does not exist here."""
+    package, which ships ``data/test``) when it does not exist here. A relative path that names a
+    file both here and there, with other contents, is refused (``ValueError``): a file of one's
+    own at ``data/test/rs.npz`` must not stand in for the benchmark's silently."""
     path = Path(path)
-    if path.exists() or path.is_absolute():
+    if path.is_absolute():
         return path
     candidate = RESOURCE_ROOT / path
-    return candidate if candidate.exists() else path
+    if not path.exists():
+        return candidate if candidate.exists() else path
+    if candidate.is_file() and path.is_file() and not filecmp.cmp(path, candidate, shallow=False):
+        raise ValueError(f"{path} names two different files, {path.resolve()} here and {candidate} of binpack's "
+                         f"own: give the one meant as an absolute path")
+    return path
+
+
+def test_file(env_cfg, instead: str | None = None) -> str:
+    """The env preset's ``test_file`` (the sequence file evaluation plays); a ``ValueError``
+    naming the key when the preset lacks it or sets it to null (``instead``: the option that
+    stands in for it, named in the message).
+
+    >>> test_file({"dataset": "rs", "test_file": "data/test/rs.npz"})
+    'data/test/rs.npz'
+    """
+    value = env_cfg.get("test_file") if hasattr(env_cfg, "get") else None
+    if value is None:
+        alternative = f" or {instead}=FILE" if instead else ""
+        raise ValueError(f"env.test_file is not set (the sequence file evaluation plays): give it in the env "
+                         f"preset, as env.test_file=FILE{alternative}")
+    return str(value)
 
 
 def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozenset()) -> dict:
@@ -200,7 +224,8 @@ def evaluate(
 
     ``env_config``'s ``item_options`` (options of the item generators, e.g. a training preset's)
     are left out: a sequence file is played as it is written. A checkpoint's SHA-256 is recorded
-    (``policy_sha256``), so a kept result can tell whether its file changed since.
+    (``policy_sha256``), so a kept result can tell whether its file changed since, and the sequence
+    file played, as an absolute path with its SHA-256 (``data_file``, ``data_sha256``).
     Every option is checked before anything is played; ``latency_decisions=0`` skips the
     latency pass (the summary's latency entries are then None). ``threads``: torch threads of
     the batched pass (None: torch's setting, all cores by default; the latency pass runs on one)."""
@@ -222,6 +247,25 @@ def evaluate(
         torch.set_num_threads(previous_threads)
 
 
+EVAL_COUNTS = {"num_sequences": 1, "batch_size": 1, "latency_decisions": 0, "threads": 1}  # the least of each
+
+
+def check_eval_counts(options, prefix: str = "eval.") -> None:
+    """A ``ValueError`` naming (as ``prefix`` + key, the apps' config keys) the first of
+    :func:`evaluate`'s counts in ``options`` that is no int in its range; absent or null ones
+    are left to :func:`evaluate`'s defaults.
+
+    >>> check_eval_counts({"num_sequences": 0})
+    Traceback (most recent call last):
+    ...
+    ValueError: eval.num_sequences must be an int >= 1, got 0
+    """
+    for key, minimum in EVAL_COUNTS.items():
+        value = options.get(key)
+        if value is not None:
+            require_int(prefix + key, value, minimum=minimum)
+
+
 def played_env_config(env_config: dict) -> dict:
     """``env_config`` as an evaluation on a sequence file uses it: without ``item_options``.
 
@@ -231,15 +275,18 @@ def played_env_config(env_config: dict) -> dict:
     return {key: value for key, value in env_config.items() if key != "item_options"}
 
 
-def policy_sha256(policy_spec: str) -> str | None:
-    """The SHA-256 of a checkpoint policy's file; None for a heuristic."""
-    if not str(policy_spec).endswith(".pt"):
-        return None
+def file_sha256(path: str | os.PathLike) -> str:
+    """The SHA-256 of a file's bytes, read in blocks."""
     digest = hashlib.sha256()
-    with open(resolve_path(policy_spec), "rb") as file:
+    with open(path, "rb") as file:
         for block in iter(lambda: file.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def policy_sha256(policy_spec: str) -> str | None:
+    """The SHA-256 of a checkpoint policy's file; None for a heuristic."""
+    return file_sha256(resolve_path(policy_spec)) if str(policy_spec).endswith(".pt") else None
 
 
 def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, latency_decisions, policy_options,
@@ -261,6 +308,7 @@ def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, lat
         **({"policy_sha256": digest} if digest is not None else {}),
         "policy_options": dict(policy_options or {}),
         "data": str(data_path),
+        **({"data_file": str(data.resolve()), "data_sha256": file_sha256(data)} if data.is_file() else {}),
         "env": {"container": list(env.container), **{k: v for k, v in env_config.items() if k != "container"}},
         **summarize(records, episodes_wall),
         **decision_latency(latency_policy, single_env, latency_decisions),
@@ -332,11 +380,11 @@ def _hydra_main() -> None:
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="evaluate", version_base="1.3")
     def main(cfg: DictConfig) -> None:
-        data_path = cfg.data.path if cfg.data.path is not None else cfg.env.test_file
         explicit = {o.lstrip("+~").split("=")[0].removeprefix("env.") for o in HydraConfig.get().overrides.task
                     if o.lstrip("+~").startswith("env.")}
         run["hydra"] = HydraConfig.get()
         with exit_on_bad_input("binpack.evaluate"):
+            data_path = cfg.data.path if cfg.data.path is not None else test_file(cfg.env, instead="data.path")
             check_added_keys(cfg, list(HydraConfig.get().overrides.task))  # a multirun's jobs too
             generator_options = sorted(k for k in explicit if k.split(".")[0] == "item_options")
             if generator_options:
@@ -344,6 +392,7 @@ def _hydra_main() -> None:
                                  f"sequence file {data_path} (evaluation plays a file as it is written)")
             if not isinstance(cfg.eval.out, str) or (Path(cfg.eval.out).exists() and not Path(cfg.eval.out).is_dir()):
                 raise ValueError(f"eval.out must name a folder, got {cfg.eval.out!r}")
+            check_eval_counts(cfg.eval)
             env_config = env_kwargs(cfg.env)
             adopted = trained_env(env_config, str(cfg.policy), explicit)
             changed = {k: adopted[k] for k in TRAINED_KEYS if k in adopted and adopted[k] != env_config.get(k)}

@@ -36,6 +36,7 @@ import contextlib
 import json
 import logging
 import math
+import shutil
 import signal
 import sys
 import threading
@@ -47,8 +48,9 @@ from omegaconf import OmegaConf
 
 from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
 from binpack.config import RESUME_KEYS, env_kwargs
-from binpack.checks import is_import_path, require_in_range, require_int
-from binpack.evaluate import exit_on_bad_input
+from binpack.checks import is_import_path, require_device, require_in_range, require_int
+from binpack.evaluate import exit_on_bad_input, test_file
+from binpack.io import write_atomic
 from binpack.rollout import run_episodes
 from binpack.factory import (
     agent_config,
@@ -73,9 +75,22 @@ from binpack.objectives import PackingSACLoss, n_step_transitions
 log = logging.getLogger(__name__)
 
 
+def validation_env(cfg):
+    """The env of the validation sequences: ``validation.items`` (a sequence file) when set,
+    else the training items at ``validation.seed`` (a generator's held-out draw; a training
+    file's first sequences). Refuses a file with fewer than ``validation.num_sequences``."""
+    count = cfg.validation.num_sequences
+    env = make_env(cfg, batch_size=count, seed=cfg.validation.seed, items=cfg.validation.get("items"))
+    available = env.source.num_sequences
+    if available is not None and available < count:
+        raise ValueError(f"validation.num_sequences={count}, but {getattr(env.source, 'name', 'the sequence file')} "
+                         f"holds {available} sequences")
+    return env
+
+
 def validate(actor, cfg) -> float:
     """Mean utilisation of the deterministic policy on the held-out validation sequences."""
-    env = make_env(cfg, batch_size=cfg.validation.num_sequences, seed=cfg.validation.seed)
+    env = validation_env(cfg)
     was_training = actor.training
     actor.eval()
     records, _ = run_episodes(actor, env, cfg.validation.num_sequences, progress=False)
@@ -247,9 +262,30 @@ def check_resume(payload: dict, env_config: dict, agent: dict, path: Path) -> No
             )
 
 
+RUN_FILES = ("checkpoint.pt", "best.pt", "final.pt")
+
+
+def start_fresh(run_dir: Path) -> None:
+    """Before a run starts from frame 0 in ``run_dir``: refuse a folder that holds another run's
+    checkpoints (a fresh start would overwrite them), and drop the CSV rows of an earlier start
+    that was stopped before its first checkpoint (they would be logged again)."""
+    kept = [name for name in RUN_FILES if (run_dir / name).exists()]
+    if kept:
+        raise ValueError(f"{run_dir} holds a run ({', '.join(kept)}) that a fresh start would overwrite: "
+                         f"resume it (resume=true) or train in another folder (hydra.run.dir=...)")
+    clean_run_dir(run_dir, frames=-1)
+
+
+def remove_unstarted_run(run_dir: Path) -> None:
+    """Remove the folder of a run that failed before it logged anything (refused settings): it
+    holds Hydra's own record and log alone, so a refused command leaves nothing behind."""
+    if run_dir.is_dir() and {path.name for path in run_dir.iterdir()} <= {".hydra", "train.log"}:
+        shutil.rmtree(run_dir)
+
+
 def clean_run_dir(run_dir: Path, frames: int) -> None:
     """Before resuming: remove temporary files of interrupted checkpoint writes, and CSV log
-    rows written after the checkpoint (they are logged again)."""
+    rows written after the checkpoint (they are logged again; ``frames=-1``: every row)."""
     for leftover in run_dir.glob(".*.pt.*"):
         leftover.unlink()
     for csv in (run_dir / "logs").rglob("*.csv"):
@@ -291,16 +327,14 @@ def check_run_options(cfg) -> None:
         value = OmegaConf.select(cfg, key)
         if value is not None:
             require_in_range(key, value, low, high, low_allowed)
+    replay, batch, init = (OmegaConf.select(cfg, key) for key in ("replay.size", "optim.batch_size",
+                                                                  "collector.init_frames"))
+    if OmegaConf.select(cfg, "loss.name") == "sac" and None not in (replay, batch, init) and replay < max(batch, init):
+        raise ValueError(f"replay.size={replay} is smaller than what updates wait for, max(optim.batch_size, "
+                         f"collector.init_frames) = {max(batch, init)}: the run would never update")
     device = OmegaConf.select(cfg, "device")
     if device is not None:
-        try:
-            device = torch.device(device)
-        except (RuntimeError, TypeError):
-            raise ValueError(f"device must be a torch device (cpu, cuda, cuda:1, ...), got {device!r}") from None
-        if device.type == "cuda" and not (torch.cuda.is_available()
-                                          and (device.index or 0) < torch.cuda.device_count()):
-            raise ValueError(f"device={device}: torch finds no such CUDA device "
-                             f"({torch.cuda.device_count()} available)")
+        require_device("device", device)
 
 
 def train(cfg, run_dir: Path) -> dict:
@@ -312,6 +346,15 @@ def train(cfg, run_dir: Path) -> dict:
     probe = make_env(cfg, batch_size=1)
     checkpoint_path = run_dir / "checkpoint.pt"
     resuming = cfg.resume and checkpoint_path.exists()
+    if not resuming:
+        start_fresh(run_dir)
+    if probe.source.num_sequences is not None and cfg.validation.get("items") is None:
+        log.warning("env.items is a sequence file and validation.items is not set: validation plays the file's "
+                    "first %d sequences, which training plays too, so best.pt is chosen on training sequences",
+                    cfg.validation.num_sequences)
+    validation_env(cfg)  # a short validation file fails here, not at the first validation
+    if cfg.final_evaluation.num_sequences > 0:
+        test_file(cfg.env)
     actor, critic, loss, target_updater, source = make_networks(cfg, probe,
                                                                 initialise=bool(cfg.init_from) and not resuming)
     optimizers = make_optimizers(cfg, loss)
@@ -517,7 +560,7 @@ def finish(cfg, run_dir: Path, actor, progress: dict, save) -> dict:
         save(run_dir / "best.pt")
     save(run_dir / "final.pt")
     save(run_dir / "checkpoint.pt")
-    (run_dir / "progress.json").write_text(json.dumps(progress, indent=2) + "\n")
+    write_atomic(run_dir / "progress.json", json.dumps(progress, indent=2) + "\n")  # last: the mark of a finished run
     log.info("done: %d frames, %d updates, best validation %.4f", progress["frames"], progress["updates"],
              progress["best_validation"])
     return progress
@@ -547,6 +590,7 @@ def main() -> None:
                 progress = train(cfg, run_dir)
         except BaseException:
             finish_loggers(exit_code=1)
+            remove_unstarted_run(run_dir)
             raise
         finish_loggers()
         print(json.dumps(progress, indent=2))
@@ -555,7 +599,7 @@ def main() -> None:
 
             with exit_on_bad_input("binpack.train"):
                 summary, records = evaluate(
-                    str(run_dir / "best.pt"), env_kwargs(cfg.env), cfg.env.test_file,
+                    str(run_dir / "best.pt"), env_kwargs(cfg.env), test_file(cfg.env),
                     num_sequences=cfg.final_evaluation.num_sequences,
                     latency_decisions=cfg.final_evaluation.latency_decisions, progress=False,
                 )

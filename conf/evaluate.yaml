@@ -13,7 +13,7 @@ eval:
   latency_decisions: 300
   progress: true
   threads: null         # torch threads of the batched pass (null: all cores); the latency pass runs on one
-  out: outputs/eval/${env.dataset}-${policy_name:${policy}}
+  out: outputs/eval/${oc.select:env.dataset,eval}-${policy_name:${policy}}
   physics:
     enabled: false
     mode: sequential

@@ -23,6 +23,8 @@ validation:
   every_frames: 20000
   num_sequences: 100        # generated with the training generator at a held-out seed
   seed: 7777
+  items: null               # a sequence file to validate on instead (set it when env.items is a file:
+                            # otherwise validation plays that file's first sequences, which training plays too)
 checkpoint:
   every_updates: 1000
   every_minutes: 5          # also by wall time, so a short run is never without a checkpoint
@@ -32,7 +34,7 @@ final_evaluation:
 
 hydra:
   run:
-    dir: outputs/train/${env.dataset}-${agent.name}-${now:%Y%m%d-%H%M%S}
+    dir: outputs/train/${oc.select:env.dataset,run}-${agent.name}-${now:%Y%m%d-%H%M%S}  # a preset without dataset: run-...
   sweep:
     dir: multirun/${now:%Y%m%d-%H%M%S}
     subdir: ${hydra.job.num}

@@ -241,9 +241,8 @@ def fit(maps, targets, valid, container, epochs: int, seed: int, level_weight: f
 def main() -> None:
     import torch
 
-    from common import file_sha256
-
     from binpack.checkpoint import load_checkpoint, with_afterstate
+    from binpack.evaluate import file_sha256
     from binpack.io import save_torch
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

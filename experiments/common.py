@@ -1,5 +1,4 @@
-"""What the experiment scripts share: the env of the held-out validation sequences, and a file's
-SHA-256 (what records a checkpoint's identity in results that must follow it).
+"""What the experiment scripts share: the env of the held-out validation sequences.
 
 :func:`validation_env` generates the sequences the training runs validate on (the training
 generator at ``conf/train.yaml``'s ``validation.seed``; never the test files), so a script's
@@ -13,7 +12,6 @@ Example (run from ``experiments/``):
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 from omegaconf import OmegaConf
@@ -30,7 +28,3 @@ def validation_env(dataset: str, orientations: int, support: str, batch_size: in
     options = {"action_mode": "candidates", "num_candidates": 64, **options}
     return PackingEnv(batch_size=batch_size, items=dataset, orientations=orientations, support=support,
                       seed=VALIDATION_SEED, **options)
-
-
-def file_sha256(path: Path) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()

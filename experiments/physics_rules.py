@@ -63,7 +63,7 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
 
 def checkpoint_digest(policy: str) -> str | None:
     """The SHA-256 of a checkpoint policy's file (None for a heuristic)."""
-    from common import file_sha256
+    from binpack.evaluate import file_sha256
 
     path = ROOT / policy
     return file_sha256(path) if policy.endswith(".pt") and path.exists() else None

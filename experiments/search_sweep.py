@@ -187,7 +187,7 @@ def validate_copy(agent: str, copy: Path, labels: list[str] | None, paired: bool
 
 def afterstate_digest(agent: str) -> str | None:
     """SHA-256 of the agent's fitted afterstate copy (None without one)."""
-    from common import file_sha256
+    from binpack.evaluate import file_sha256
 
     path = checkpoint_of(agent, afterstate=True)
     return file_sha256(path) if path.exists() else None

@@ -1,7 +1,9 @@
 """The evaluation harness: every sequence once, well-formed files that replay, clear errors."""
 
+import hashlib
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -131,6 +133,8 @@ def test_an_interruption_among_the_renames_leaves_no_summary(tmp_path, monkeypat
         (["eval.unknown=1"], "Key 'unknown' is not in struct"),
         (["env.support=glue"], "unknown support rule"),
         (["env.container=[3,3,3]"], "does not fit"),
+        (["env.test_file=null"], "env.test_file is not set (the sequence file evaluation plays): give it in the env "
+                                 "preset, as env.test_file=FILE or data.path=FILE"),
     ],
 )
 def test_cli_rejects_bad_input_clearly(tmp_path, overrides, message):
@@ -165,6 +169,26 @@ def test_cli_end_to_end(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["policy"] == "dbl" and summary["env"]["support"] == "zhao" and summary["policy_options"] == {}
     assert len((out / "placements.jsonl").read_text().splitlines()) == 6
+    shipped = ROOT / "data" / "test" / "cut2.npz"
+    assert summary["data"] == "data/test/cut2.npz" and summary["data_file"] == str(shipped.resolve())
+    assert summary["data_sha256"] == hashlib.sha256(shipped.read_bytes()).hexdigest()
+
+
+def test_a_relative_path_naming_two_different_files_is_refused(tmp_path, monkeypatch):
+    """Here and in binpack's own resources: a file of one's own must not stand in for the benchmark's."""
+    from binpack.envs.sequences import save_sequences
+    from binpack.evaluate import resolve_path
+
+    monkeypatch.chdir(tmp_path)
+    own = tmp_path / "data" / "test"
+    own.mkdir(parents=True)
+    shutil.copy(CUT1, own / "cut1.npz")
+    assert resolve_path("data/test/cut1.npz") == Path("data/test/cut1.npz")  # the same bytes: either will do
+    save_sequences(own / "rs.npz", [[[2, 2, 2]]], container=(10, 10, 10))
+    with pytest.raises(ValueError, match=r"data/test/rs.npz names two different files, .* here and .* of binpack's own"):
+        resolve_path("data/test/rs.npz")
+    assert resolve_path(own / "rs.npz") == own / "rs.npz"
+    assert resolve_path("data/test/cut2.npz") == ROOT / "data" / "test" / "cut2.npz"  # only binpack's
 
 
 def test_the_batched_pass_runs_on_the_threads_asked_for_and_leaves_the_setting_as_it_was():

@@ -71,6 +71,11 @@ def test_tiny_training_run_writes_a_checkpoint_that_round_trips_and_resumes(tmp_
     assert second["wall_s"] > first["wall_s"]  # wall time accumulates over the resume
     steps = [int(line.split(",")[0]) for line in (run / "logs" / "csv" / "scalars" / "updates.csv").read_text().split()]
     assert steps == sorted(set(steps)), "a resumed run logs each step once"
+    best = (run / "best.pt").read_bytes()
+    fresh = train(run, *ZHAO, *DIFFUSION, "collector.total_frames=256", "resume=false")
+    assert fresh.returncode == 2 and f"{run} holds a run (checkpoint.pt, best.pt, final.pt) that a fresh start " \
+        "would overwrite" in fresh.stderr, fresh.stderr[-3000:]
+    assert (run / "best.pt").read_bytes() == best
 
 
 @pytest.mark.slow
@@ -266,6 +271,9 @@ def test_unknown_config_key_fails_in_one_line_with_status_2(tmp_path, override, 
     ("loss=ppo loss.epochs=0", "loss.epochs must be an int >= 1, got 0"),
     ("device=foo", "device must be a torch device (cpu, cuda, cuda:1, ...), got 'foo'"),
     ("device=cuda:63", "device=cuda:63: torch finds no such CUDA device"),
+    # updates wait for max(batch, init_frames) stored transitions: a smaller replay never holds them
+    ("replay.size=32", "replay.size=32 is smaller than what updates wait for, max(optim.batch_size, "
+                       "collector.init_frames) = 64: the run would never update"),
 ])
 def test_a_count_or_rate_out_of_range_is_refused_by_name(override, message):
     from hydra import compose, initialize_config_dir
@@ -278,10 +286,68 @@ def test_a_count_or_rate_out_of_range_is_refused_by_name(override, message):
         check_run_options(cfg)
 
 
+def test_a_fresh_start_drops_the_log_rows_of_a_start_killed_before_its_first_checkpoint(tmp_path):
+    from binpack.train import start_fresh
+
+    run = tmp_path / "run"
+    scalars = run / "logs" / "csv" / "scalars"
+    scalars.mkdir(parents=True)
+    (scalars / "updates.csv").write_text("32,1.0\n64,2.0\n")
+    (run / ".checkpoint.pt.killed").write_bytes(b"half a checkpoint")
+    start_fresh(run)
+    assert (scalars / "updates.csv").read_text() == ""
+    assert not list(run.glob(".checkpoint.pt.*"))
+    (run / "final.pt").write_text("a finished run's")
+    with pytest.raises(ValueError, match=re.escape(f"{run} holds a run (final.pt) that a fresh start would")):
+        start_fresh(run)
+    assert (run / "final.pt").read_text() == "a finished run's"
+
+
+def test_a_run_on_a_sequence_file_warns_that_validation_is_not_held_out_and_a_short_one_fails_first(tmp_path, caplog):
+    from binpack.envs.sequences import save_sequences
+    from binpack.train import train as run_training
+
+    sequences = tmp_path / "train.json"
+    save_sequences(sequences, [[[2, 2, 2], [3, 3, 3]]] * 6)
+    short = tmp_path / "validation.json"
+    save_sequences(short, [[[2, 2, 2]]] * 2)
+    cfg = tiny_config("agent=categorical", f"env.items={sequences}", f"validation.items={short}",
+                      "collector.total_frames=64")
+    with pytest.raises(ValueError, match=re.escape(f"validation.num_sequences=4, but {short} holds 2 sequences")):
+        run_training(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+    cfg = tiny_config("agent=categorical", f"env.items={sequences}", "collector.total_frames=64",
+                      "final_evaluation.num_sequences=0")
+    with caplog.at_level("WARNING", logger="binpack.train"):
+        run_training(cfg, tmp_path / "file-run")
+    assert "validation plays the file's first 4 sequences, which training plays too" in caplog.text
+
+
+def test_a_final_evaluation_without_a_test_file_is_refused_before_training(tmp_path):
+    from binpack.train import train as run_training
+
+    cfg = tiny_config("agent=categorical", "env.test_file=null", "final_evaluation.num_sequences=2")
+    with pytest.raises(ValueError, match=re.escape("env.test_file is not set (the sequence file evaluation plays)")):
+        run_training(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
 def test_a_bad_count_exits_2_before_the_run_folder_is_made(tmp_path):
     result = train(tmp_path / "run", "optim.batch_size=0")
     assert result.returncode == 2 and "optim.batch_size must be an int >= 1, got 0" in result.stderr, result.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_a_run_refused_once_its_folder_is_made_leaves_no_folder_but_a_failed_resume_keeps_its_run(tmp_path):
+    result = train(tmp_path / "run", "env.orientations=3")
+    assert result.returncode == 2 and "orientations must be one of the ints" in result.stderr, result.stderr
+    assert not (tmp_path / "run").exists()
+    kept = tmp_path / "kept"
+    (kept / "logs").mkdir(parents=True)
+    (kept / "checkpoint.pt").write_text("not a checkpoint")
+    result = train(kept, "agent=categorical")
+    assert result.returncode == 2 and "checkpoint" in result.stderr, result.stderr
+    assert (kept / "checkpoint.pt").read_text() == "not a checkpoint"
 
 
 @pytest.mark.slow
@@ -351,7 +417,7 @@ def test_before_actor_start_frames_only_the_critic_learns(tmp_path):
     initialised (the same as a run of the same seed that made no update) and train the critic."""
     candidates = ["env=rs", "env.action_mode=candidates", "env.num_candidates=16", "agent=categorical",
                   "agent.planes=[]", "agent.prior_scale=20", "validation.every_frames=100000"]
-    untrained = train(tmp_path / "untrained", *candidates, "collector.total_frames=64", "collector.init_frames=100000")
+    untrained = train(tmp_path / "untrained", *candidates, "collector.total_frames=64", "collector.init_frames=1000")
     critic_only = train(tmp_path / "critic_only", *candidates, "collector.total_frames=256",
                         "optim.actor_start_frames=100000")
     for result in (untrained, critic_only):
