@@ -135,6 +135,8 @@ def build_agent(agent_cfg: dict, dims: dict):
             logits = cls(**shape, **planes, **actor_options, **own_options)
         except TypeError as error:
             raise ValueError(f"agent {name!r} (agent.options {dict(own_options)}): {error}") from None
+        if not any(parameter.requires_grad for parameter in logits.parameters()):
+            raise ValueError(f"agent {name!r} has no trainable parameters: there is nothing for a loss to train")
     critic_network = dict(network, **({"hidden": agent_cfg["critic_hidden"]} if "critic_hidden" in agent_cfg else {}))
     twin_options = {"shared_encoder": agent_cfg["shared_critic_encoder"]} if "shared_critic_encoder" in agent_cfg else {}
     kind = agent_cfg.get("critic", "twin_q")

@@ -103,3 +103,10 @@ class CandidateMLP(LogitsModule):
 
     def raw_logits(self, td, observation, train):
         return self.score(observation.candidates.float()).squeeze(-1), None
+
+
+class NoParameters(LogitsModule):
+    """A logits network of one's own with nothing to learn (lowest placement first): refused."""
+
+    def raw_logits(self, td, observation, train):
+        return -observation.candidates[..., 2].float(), None

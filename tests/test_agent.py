@@ -1,6 +1,7 @@
 """The agent's modules: TorchRL probabilistic actors, critics, batch shapes, the loss."""
 
 import math
+import re
 
 import pytest
 import torch
@@ -497,6 +498,24 @@ def test_collected_candidate_features_are_the_networks_own_and_survive_the_repla
         assert float(cached[key].detach()) == pytest.approx(float(recomputed[key].detach()), rel=1e-3, abs=1e-4), key
 
 
+@pytest.mark.parametrize("env_options, container, message", [
+    ({"action_mode": "candidates"}, (8, 8, 8), "built for the container [8, 8, 8], but the env's is [10, 10, 10]"),
+    ({"action_mode": "candidates"}, (10, 10, 8), "built for the container [10, 10, 8], but the env's is [10, 10, 10]"),
+    ({"action_mode": "grid"}, (10, 10, 10), "reads the placement candidates of an env with action_mode='candidates'"),
+])
+def test_the_candidate_features_transform_refuses_an_env_it_was_not_built_for(env_options, container, message):
+    from torchrl.envs import SerialEnv, TransformedEnv
+
+    from binpack.modules import CandidateFeatures
+
+    with pytest.raises(ValueError, match=re.escape(message)):
+        env = TransformedEnv(PackingEnv(**env_options), CandidateFeatures(container))
+        env.reset()
+    if env_options["action_mode"] == "candidates" and container[2] == 10:  # a batched env: its maps' L x W
+        with pytest.raises(ValueError, match=re.escape("built for the container [8, 8, 8], but the env's is [10, 10]")):
+            TransformedEnv(SerialEnv(2, lambda: PackingEnv(**env_options)), CandidateFeatures(container)).reset()
+
+
 def test_prior_makes_a_fresh_actor_act_like_best_fit():
     from binpack.heuristics import make_heuristic
 
@@ -683,6 +702,7 @@ def test_an_agent_of_ones_own_is_built_by_import_path_with_its_own_options():
         ("no_such_package.nets:Net", {}, "agent 'no_such_package.nets:Net': cannot import 'no_such_package.nets'"),
         ("mlp", {}, r"unknown agent 'mlp'; expected one of \('diffusion', 'categorical'\) or 'module:Class'"),
         ("helpers:CandidateMLP", 3, "agent.options must be a mapping of keyword arguments, got 3"),
+        ("helpers:NoParameters", {}, "agent 'helpers:NoParameters' has no trainable parameters"),
         ("categorical", {"width": 4}, r"agent.options \{'width': 4\} are for an agent of one's own"),
     ]:
         with pytest.raises(ValueError, match=message):

@@ -197,8 +197,10 @@ def test_missing_and_unknown_files_fail_clearly(tmp_path):
         load_sequences(tmp_path / "file.csv")
     broken = tmp_path / "broken.pt"
     broken.write_bytes(b"not a torch file")
-    with pytest.raises(SequenceFileError, match="cannot read"):
+    with pytest.raises(SequenceFileError) as error:  # one line, not torch's pages on weights_only
         load_sequences(broken)
+    assert str(error.value) == (f"{broken}: not a torch-saved list of sequences of [l, w, h] items, as the "
+                                "published files are (torch.load fails: UnpicklingError)")
     with pytest.raises(ValueError, match="unknown item source"):
         PackingEnv(items="cut3")
 
@@ -263,3 +265,14 @@ def test_the_test_set_writer_refuses_bad_arguments_before_writing(tmp_path, caps
         main(["--out", str(tmp_path / "out"), "--num", "5", *args])
     assert exit_info.value.code == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
+
+
+def test_the_test_set_writer_refuses_a_file_as_its_folder(tmp_path, capsys):
+    file = tmp_path / "rs.npz"
+    file.write_text("mine")
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--out", str(file), "--num", "5"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and f"--out must name a folder (the files are written into it), got the file {file}" in err
+    assert err.startswith("usage: python -m binpack.envs.datasets")
+    assert file.read_text() == "mine"

@@ -105,3 +105,33 @@ def test_pinned_reset_merge_matches_torchrl_s_generic_one():
     generic = EnvBase._reset_proc_data(env, request.clone(), reset.clone())
     for key in reset.keys(include_nested=True, leaves_only=True):  # the observation and done flags
         assert torch.equal(ours[key], generic[key]), key
+
+
+def test_the_sac_loss_takes_torchrl_s_set_keys_and_names_its_in_keys():
+    """A batch whose reward and action live under other names gives the same losses after
+    set_keys; in_keys are what a collected batch holds; a value estimator is refused by reason."""
+    import pytest
+
+    from binpack.modules import CategoricalLogits, TwinQCritic, make_actor
+    from binpack.objectives import PackingSACLoss
+
+    env = PackingEnv(batch_size=3, items="rs", orientations=1, action_mode="candidates", num_candidates=8, seed=1)
+    shape = dict(container=(10, 10, 10), orientations=1, action_mode="candidates", num_candidates=8,
+                 channels=(4,), embedding=8)
+    torch.manual_seed(0)
+    loss = PackingSACLoss(make_actor(CategoricalLogits(**shape, hidden=8)), TwinQCritic(**shape, hidden=8))
+    batch = env.rollout(4, break_when_any_done=False).reshape(-1)
+    assert all(key in batch.keys(include_nested=True) for key in loss.in_keys)
+    torch.manual_seed(1)
+    expected = loss(batch)
+    renamed = batch.clone()
+    renamed["next", "packed"] = renamed["next"].pop("reward")
+    renamed["chosen"] = renamed.pop("action")
+    loss.set_keys(reward="packed", action="chosen")
+    assert ("next", "packed") in loss.in_keys and "chosen" in loss.in_keys
+    torch.manual_seed(1)
+    losses = loss(renamed)
+    for key in ("loss_qvalue", "loss_actor", "loss_alpha"):
+        assert torch.equal(losses[key], expected[key]), key
+    with pytest.raises(NotImplementedError, match="computes its own soft target"):
+        loss.make_value_estimator()

@@ -40,7 +40,8 @@ def generate_sequences(dataset: str, num: int, seed: int, container: Sequence[in
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="Write reproducible test sequence files.")
+    parser = argparse.ArgumentParser(prog="python -m binpack.envs.datasets",
+                                     description="Write reproducible test sequence files.")
     parser.add_argument("--out", type=Path, default=Path("data/test"), help="output folder")
     parser.add_argument("--num", type=int, default=2000, help="sequences per dataset")
     parser.add_argument("--seed", type=int, default=2021)
@@ -54,6 +55,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     # checked before any file is written (argparse's error: one line and status 2)
     if args.num < 1:
         parser.error(f"--num must be >= 1, got {args.num}")
+    if args.out.exists() and not args.out.is_dir():
+        parser.error(f"--out must name a folder (the files are written into it), got the file {args.out}")
     if min(args.container) < 1:
         parser.error(f"--container must be three positive ints, got {args.container}")
     unknown = [name for name in args.datasets if name not in DATASETS]

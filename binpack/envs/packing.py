@@ -44,7 +44,7 @@ from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Binary, Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
-from binpack.checks import is_int, require_finite, require_int
+from binpack.checks import is_int, require_device, require_in_range, require_int
 from binpack.envs.candidates import rank_candidates
 from binpack.envs.geometry import (
     ORIENTATIONS,
@@ -77,7 +77,7 @@ class PackingEnv(EnvBase):
         weights: ``None``, ``"volume"`` or ``"random"`` item weights (a file's 4th column is used
             when this is ``None``).
         load_order: forbid resting an item on a lighter one (needs weights).
-        reward_scale: multiplies the placed-volume fraction.
+        reward_scale: multiplies the placed-volume fraction (a finite number > 0).
         item_options: options of the item source (``sides``, ``size_types``,
             ``sequence_length`` for RS; ``min_side``, ``max_side`` for CUT).
         seed: seed of generated item sources (and of the first ``set_seed``).
@@ -130,11 +130,11 @@ class PackingEnv(EnvBase):
         lookahead = require_int("lookahead", lookahead, minimum=1)
         if not isinstance(load_order, bool):
             raise ValueError(f"load_order must be a bool, got {load_order!r}")
-        reward_scale = require_finite("reward_scale", reward_scale)
+        reward_scale = require_in_range("reward_scale", reward_scale, 0.0, low_allowed=False)
         seed = require_int("seed", seed, minimum=0)
         if item_options is not None and not hasattr(item_options, "keys"):
             raise ValueError(f"item_options must be a mapping, got {item_options!r}")
-        super().__init__(batch_size=batch, device=device)
+        super().__init__(batch_size=batch, device=require_device("device", device))
         self.container = container
         self.num_orientations = orientations
         self.support = support

@@ -68,7 +68,11 @@ def read_validated(path: str | Path) -> tuple[list, tuple[int, int, int] | None,
         raise SequenceFileError(f"{path}: sequence path is not a file")
     try:
         if path.suffix == ".pt":
-            data = torch.load(path, map_location="cpu", weights_only=True)
+            try:
+                data = torch.load(path, map_location="cpu", weights_only=True)
+            except Exception as error:  # torch's own text is pages of advice on weights_only
+                raise SequenceFileError(f"{path}: not a torch-saved list of sequences of [l, w, h] items, as the "
+                                        f"published files are (torch.load fails: {type(error).__name__})") from None
         elif path.suffix == ".json":
             text = path.read_text()
             check_bools = "true" in text or "false" in text  # JSON's only way to write one

@@ -66,8 +66,6 @@ def make_heuristic(name: str, env, **kwargs) -> Heuristic:
     unknown = sorted(set(kwargs) - set(accepted))
     if unknown:
         raise ValueError(f"unknown options {unknown} for heuristic {name!r}; it takes {sorted(accepted) or 'none'}")
-    if "seed" in kwargs and (isinstance(kwargs["seed"], bool) or not isinstance(kwargs["seed"], int)):
-        raise ValueError(f"heuristic option seed must be an int, got {kwargs['seed']!r}")
     return cls.from_env(env, **kwargs)
 
 

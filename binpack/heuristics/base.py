@@ -26,6 +26,7 @@ import torch
 from tensordict import TensorDictBase
 
 from binpack.batched import EnvShape, PackingModule
+from binpack.checks import require_int
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
 
 
@@ -111,7 +112,7 @@ class Heuristic(PackingModule):
         self.in_keys = ["height_map", "item", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
         self.out_keys = ["action"]
         self.item_types = item_types
-        self.seed = seed
+        self.seed = require_int("heuristic option seed", seed, minimum=0)  # the env's rule for its own
         side_range = side_range or (1, max(self.container))
         self._resting = FeasibilityKernel(self.container, orientations, "none", side_range=side_range)
 

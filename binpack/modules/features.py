@@ -200,12 +200,14 @@ class CandidateFeatures(Transform):
         return flat.view(*candidates.shape[:-1], flat.shape[-1])
 
     def _call(self, next_tensordict):
+        _require_candidates(next_tensordict)
         height_map, candidates = next_tensordict["height_map"], next_tensordict["candidates"]
         features = self._features(height_map, candidates)
         self._last = (height_map.clone(), candidates.clone(), features)
         return next_tensordict.set("candidate_features", features)
 
     def _reset(self, tensordict, tensordict_reset):
+        _require_candidates(tensordict_reset)
         height_map, candidates = tensordict_reset["height_map"], tensordict_reset["candidates"]
         if self._last is None or self._last[0].shape != height_map.shape:
             return self._call(tensordict_reset)
@@ -221,11 +223,25 @@ class CandidateFeatures(Transform):
     def transform_observation_spec(self, observation_spec):
         from torchrl.data import Bounded
 
+        _require_candidates(observation_spec)
+        base = getattr(self.parent, "base_env", None) if self.parent is not None else None
+        container = getattr(base, "container", None)  # a PackingEnv's (L, W, H); a batched env's is a list
+        if not (isinstance(container, tuple) and all(isinstance(v, int) for v in container)):
+            container = tuple(observation_spec["height_map"].shape[-2:])
+        if container != self.container_size[: len(container)]:
+            raise ValueError(f"CandidateFeatures was built for the container {list(self.container_size)}, "
+                             f"but the env's is {list(container)}")
         candidates = observation_spec["candidates"]
         observation_spec["candidate_features"] = Bounded(
             0.0, 1.0, (*candidates.shape[:-1], len(CANDIDATE_FEATURES)), dtype=torch.float32,
             device=candidates.device)
         return observation_spec
+
+
+def _require_candidates(observation) -> None:
+    if "candidates" not in observation.keys():
+        raise ValueError("CandidateFeatures reads the placement candidates of an env with action_mode='candidates'; "
+                         "this env's observation has none")
 
 
 class PlacementPlanes(nn.Module):

@@ -23,7 +23,11 @@
 
 Everything is finite for any mask, an all-False one included (such a row contributes
 nothing): infeasible logits sit at a finite -1e9 and their log-probabilities are zeroed before
-any product. Any leading batch shape. Target critics follow ``SoftUpdate``.
+any product. Any leading batch shape. Target critics follow ``SoftUpdate``. The transition's
+keys are TorchRL's ``set_keys`` ones (``action``, ``reward``, ``terminated`` under ``"next"``,
+``steps_to_next_obs``, ``teacher_action``); ``in_keys`` lists what a batch must hold. The soft
+target is the loss's own (an expectation over the feasible actions): it takes no TorchRL value
+estimator.
 
 Example:
     >>> import torch
@@ -45,9 +49,10 @@ Example:
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import NestedKey, TensorDict, TensorDictBase
 from tensordict.nn import TensorDictParams
 from torch import nn
 from torch.nn import functional as F
@@ -62,6 +67,17 @@ class PackingSACLoss(LossModule):
     """See the module docstring. ``actor``: a binpack actor (:func:`~binpack.modules.make_actor`
     of a logits module) or the logits module; ``critic``: a :class:`~binpack.modules.TwinQCritic`."""
 
+    @dataclass
+    class _AcceptedKeys:
+        """The transition's keys (``reward`` and ``terminated`` are read under ``"next"``)."""
+
+        action: NestedKey = "action"
+        reward: NestedKey = "reward"
+        terminated: NestedKey = "terminated"
+        steps_to_next_obs: NestedKey = "steps_to_next_obs"
+        teacher_action: NestedKey = "teacher_action"
+
+    default_keys = _AcceptedKeys
     qvalue_network: nn.Module
     qvalue_network_params: TensorDictParams
     target_qvalue_network_params: TensorDictParams
@@ -93,6 +109,21 @@ class PackingSACLoss(LossModule):
         self.log_alpha_bounds = (math.log(min_alpha), math.log(max_alpha))
 
     @property
+    def in_keys(self) -> list:
+        """What a batch must hold: the actor's observation keys now and under ``"next"``, the
+        action, reward and termination (``candidate_features``, computed when absent,
+        ``steps_to_next_obs`` and ``teacher_action`` are optional)."""
+        observation = [key for key in self.actor.in_keys if key != "candidate_features"]
+        keys = self.tensor_keys
+        return [*observation, keys.action, *(("next", key) for key in observation), ("next", keys.reward),
+                ("next", keys.terminated)]
+
+    def make_value_estimator(self, value_type=None, **hyperparams):
+        raise NotImplementedError(
+            "PackingSACLoss computes its own soft target (an expectation over the feasible actions, n-step "
+            "through steps_to_next_obs: binpack.objectives.n_step_transitions); it takes no value estimator")
+
+    @property
     def alpha(self) -> torch.Tensor:
         return self.log_alpha.detach().clamp(*self.log_alpha_bounds).exp()
 
@@ -118,15 +149,16 @@ class PackingSACLoss(LossModule):
             with self.target_qvalue_network_params.to_module(self.qvalue_network):
                 next_q = self.qvalue_network.q_values(following).min(1).values
             next_value = (next_log_p.exp() * next_mask * (next_q - alpha * next_log_p)).sum(-1)
-            reward = tensordict["next", "reward"].view(-1)
-            ongoing = ~tensordict["next", "terminated"].view(-1)
-            steps = tensordict.get("steps_to_next_obs", None)
+            keys = self.tensor_keys
+            reward = tensordict["next", keys.reward].view(-1)
+            ongoing = ~tensordict["next", keys.terminated].view(-1)
+            steps = tensordict.get(keys.steps_to_next_obs, None)
             discount = self.gamma if steps is None else self.gamma ** steps.view(-1).float()
             # where, not a product: a terminal state's value must not leak (0 * nan is nan)
             target = reward + torch.where(ongoing, discount * next_value, 0.0)
 
         q = self.qvalue_network.q_values(observation)
-        action = tensordict["action"].view(-1, 1, 1).expand(-1, q.shape[1], 1)
+        action = tensordict[self.tensor_keys.action].view(-1, 1, 1).expand(-1, q.shape[1], 1)
         q_taken = q.gather(2, action).squeeze(2)
         loss_qvalue = 0.5 * (q_taken - target.unsqueeze(1)).pow(2).sum(1).mean()
 
@@ -156,7 +188,7 @@ class PackingSACLoss(LossModule):
             out["loss_mask"] = self.mask_weight * F.binary_cross_entropy_with_logits(
                 outputs["feasibility_logits"], mask.float()
             )
-        teacher = tensordict.get("teacher_action", None)
+        teacher = tensordict.get(self.tensor_keys.teacher_action, None)
         if self.teacher_weight and teacher is not None:
             teacher = teacher.view(-1).long()
             chosen = log_p.gather(1, teacher.clamp(min=0).unsqueeze(1)).squeeze(1)
@@ -164,6 +196,6 @@ class PackingSACLoss(LossModule):
             out["teacher_agreement"] = teacher_agreement(log_p.masked_fill(~mask, -torch.inf), teacher)
         if self.denoise_weight:
             x0 = torch.full(mask.shape, -1.0, device=mask.device)
-            x0.scatter_(1, tensordict["action"].view(-1, 1), 1.0)
+            x0.scatter_(1, tensordict[self.tensor_keys.action].view(-1, 1), 1.0)
             out["loss_denoise"] = self.denoise_weight * self.actor.denoising_loss(observation, x0)
         return TensorDict(out, batch_size=[])
