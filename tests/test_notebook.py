@@ -27,12 +27,14 @@ def test_ablation_notebook_runs_with_a_tiny_budget(tmp_path):
                     agent=agent, config={}, actor=actor, critic=critic)
     notebook = nbformat.read(NOTEBOOK, as_version=4)
     parameters = next(c for c in notebook.cells if "parameters" in c.metadata.get("tags", []))
-    out = tmp_path / "out"
     parameters.source = (
         f'CHECKPOINT = "{checkpoint}"\nDATASET = "cut1"\nSTEPS = [1, 2]\nETAS = [0.0, 1.0]\n'
-        f'GUIDANCE = [0.0, 1.0]\nGUIDANCE_STEPS = 2\nNUM_SEQUENCES = 3\nLATENCY_DECISIONS = 5\nOUT = "{out}"'
+        f'GUIDANCE = [0.0, 1.0]\nGUIDANCE_STEPS = 2\nNUM_SEQUENCES = 3\nLATENCY_DECISIONS = 5\nOUT = "out"'
     )
-    NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(ROOT)}}).execute()
+    elsewhere = tmp_path / "elsewhere"  # a folder of one's own, outside the repository: the results land there
+    elsewhere.mkdir()
+    NotebookClient(notebook, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(elsewhere)}}).execute()
+    out = elsewhere / "out"
     result = json.loads((out / "ablation.json").read_text())
     assert len(result["steps"]) == 4 and len(result["guidance"]) == 2
     assert all(0 < row["utilization_mean"] <= 1 for row in result["steps"])

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "binpack", "conf", "data/test")
+SOURCES = ("pyproject.toml", "setup.py", "MANIFEST.in", "README.md", "LICENSE", "binpack", "conf", "data/test")
 TINY = [
     "agent.channels=[8]", "agent.embedding=32", "agent.hidden=32", "agent.critic_hidden=32",
     "agent.diffusion.steps=10", "agent.diffusion.train_steps=2", "collector.envs=4", "collector.steps=16",
@@ -80,6 +80,8 @@ def test_the_wheel_holds_every_module_the_configs_the_test_sets_and_the_scripts(
         assert script in scripts
     (metadata,) = [n for n in names if n.endswith(".dist-info/METADATA")]
     assert "License-Expression: MIT" in zipfile.ZipFile(installed.wheel).read(metadata).decode()
+    assert any(n.endswith(".dist-info/licenses/LICENSE") for n in names)
+    assert "binpack/py.typed" in names  # the package's type hints are for its users too (PEP 561)
 
 
 PROBE = """
