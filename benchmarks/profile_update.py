@@ -13,8 +13,9 @@ dtypes) and times, in milliseconds per update of batch 256, the median of ``--re
   Adam, target update).
 
 ``ops`` lists the aten ops of a few whole updates by own CPU time, with their input shapes
-(``torch.profiler``). ``--compile`` also times the critic's forward and backward through
-``torch.compile`` (inductor) against eager, after its compilation.
+(``torch.profiler``). ``--compile`` also times through ``torch.compile`` (inductor) against
+eager, after compilation: the critic's forward and backward, and the actor's training chain
+with its backward and without gradients (the soft target's actor pass).
 
     python benchmarks/profile_update.py --out benchmarks/results/profile-update.json
 """
@@ -115,25 +116,45 @@ def main() -> None:
         print(f"{kind} ops: {100 * share:.0f} % of own CPU time")
 
     if args.compile:
-        encoder, heads = twin.encoder, twin.heads
         from binpack.modules.encoder import Observation
+
+        encoder, heads, chained = twin.encoder, twin.heads, loss.actor
+        observation = twin.observe(states)
+        inputs = (observation.planes, observation.candidates, observation.candidate_features)
+        mask = states["action_mask"]
 
         def twin_q(planes, candidates, features):
             observation = Observation(planes, candidates, features)
             fmap, flat = encoder(planes)
             return torch.stack([head(fmap, flat, observation) for head in heads], 1)
 
-        observation = twin.observe(states)
-        inputs = (observation.planes, observation.candidates, observation.candidate_features)
-        compiled = torch.compile(twin_q)
-        start = time.perf_counter()
-        compiled(*inputs).sum().backward()
-        results["compile"] = {
-            "compile_s": time.perf_counter() - start,
-            "critic_eager_ms": milliseconds(lambda: twin_q(*inputs).sum().backward(), args.repeats),
-            "critic_compiled_ms": milliseconds(lambda: compiled(*inputs).sum().backward(), args.repeats),
-        }
-        print(results["compile"])
+        def actor_chain(planes, candidates, features, mask):
+            condition = chained.condition(Observation(planes, candidates, features))
+            return chained.chain(condition, chained.train_sampler, chained.train_steps, mask=mask)
+
+        def no_grad(function):
+            def run():
+                with torch.no_grad():
+                    function(*inputs, mask)
+            return run
+
+        results["compile"] = {}
+        for name, function, arguments in (("critic", twin_q, inputs), ("actor", actor_chain, (*inputs, mask))):
+            compiled = torch.compile(function)
+            start = time.perf_counter()
+            compiled(*arguments).sum().backward()
+            if name == "actor":
+                no_grad(compiled)()
+            timings = {
+                "compile_s": time.perf_counter() - start,
+                "eager_ms": milliseconds(lambda: function(*arguments).sum().backward(), args.repeats),
+                "compiled_ms": milliseconds(lambda: compiled(*arguments).sum().backward(), args.repeats),
+            }
+            if name == "actor":
+                timings["no_grad_eager_ms"] = milliseconds(no_grad(function), args.repeats)
+                timings["no_grad_compiled_ms"] = milliseconds(no_grad(compiled), args.repeats)
+            results["compile"][name] = timings
+            print(name, timings, flush=True)
     write_atomic(args.out, json.dumps(results, indent=2) + "\n")
     print(f"wrote {args.out}")
 

@@ -14,7 +14,7 @@ search (option ``afterstate: true``) makes one small CNN pass over its k afterst
    on the episode's real next items (to its end, or over ``--horizon`` items and the critic's value;
    ``--horizon 0``: the critic's value with the real next item, which follows the generator's order
    where the probe mean assumes any item may come next; noisier, but 8 times cheaper to collect, it
-   validated best on 2-orientation CUT-1 from 216,000 states and is shipped there); or, with
+   validated best on 2-orientation CUT-1 from 432,000 states and is shipped there); or, with
    ``--targets upcoming``, the critic's mean over the episode's next ``--probes`` items;
 3. fit W (Adam, ``--epochs`` passes) to the differences between the targets of one state's
    afterstates, which are all the search compares (a plain regression fitted the values across
