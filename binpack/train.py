@@ -271,8 +271,9 @@ def start_fresh(run_dir: Path) -> None:
     that was stopped before its first checkpoint (they would be logged again)."""
     kept = [name for name in RUN_FILES if (run_dir / name).exists()]
     if kept:
+        resume = "resume it (resume=true) or " if "checkpoint.pt" in kept else ""
         raise ValueError(f"{run_dir} holds a run ({', '.join(kept)}) that a fresh start would overwrite: "
-                         f"resume it (resume=true) or train in another folder (hydra.run.dir=...)")
+                         f"{resume}train in another folder (hydra.run.dir=...)")
     clean_run_dir(run_dir, frames=-1)
 
 

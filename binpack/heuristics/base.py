@@ -112,7 +112,7 @@ class Heuristic(PackingModule):
         self.in_keys = ["height_map", "item", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
         self.out_keys = ["action"]
         self.item_types = item_types
-        self.seed = require_int("heuristic option seed", seed, minimum=0)  # the env's rule for its own
+        self.seed = require_int("heuristic option seed", seed, minimum=0)  # as the env checks its own seed
         side_range = side_range or (1, max(self.container))
         self._resting = FeasibilityKernel(self.container, orientations, "none", side_range=side_range)
 
