@@ -57,7 +57,7 @@ def main() -> None:
     from binpack.checkpoint import export, load_checkpoint
     from binpack.compare import env_preset
     from binpack.config import env_kwargs
-    from binpack.evaluate import evaluate, trained_env, write_evaluation
+    from binpack.evaluate import evaluate, test_file, trained_env, write_evaluation
     from binpack.io import write_atomic
 
     from afterstate_fit import afterstate_path
@@ -106,7 +106,7 @@ def main() -> None:
                     if args.variants is not None:
                         raise SystemExit(f"{name}: {label} needs {evaluated} (experiments/afterstate_fit.py)")
                     continue
-            summary, records = evaluate(str(evaluated), env, preset["test_file"], num_sequences=args.num,
+            summary, records = evaluate(str(evaluated), env, test_file(preset), num_sequences=args.num,
                                         latency_decisions=300, policy_options=options, progress=False,
                                         threads=args.threads)
             write_evaluation(ROOT / "outputs" / "agent-eval" / name / label.replace(" ", "_"), summary, records)

@@ -31,7 +31,7 @@ DATASETS = ("rs", "cut1", "cut2")
 def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: int) -> dict:
     from binpack.compare import env_preset
     from binpack.config import env_kwargs
-    from binpack.evaluate import evaluate, trained_env, write_evaluation
+    from binpack.evaluate import evaluate, test_file, trained_env, write_evaluation
     from binpack.io import write_atomic
     from binpack.physics import check_packings
 
@@ -47,7 +47,7 @@ def cell(policy: str, dataset: str, rule: str, num: int, cache: Path, workers: i
     # an agent acts in the action space it was trained in; the study sets orientations and rule
     env = trained_env(env_kwargs({**preset, "orientations": 6, "support": rule}), concrete,
                       explicit={"orientations", "support"})
-    summary, records = evaluate(concrete, env, preset["test_file"], num_sequences=num,
+    summary, records = evaluate(concrete, env, test_file(preset), num_sequences=num,
                                 latency_decisions=20, progress=False)
     write_evaluation(folder, summary, records)
     start = time.perf_counter()
