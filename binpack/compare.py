@@ -37,6 +37,7 @@ from binpack.evaluate import (
     resolve_path,
     test_file,
     trained_env,
+    work_in_launch_dir,
     write_evaluation,
 )
 from binpack.heuristics import heuristic_class, is_heuristic_spec
@@ -196,6 +197,7 @@ def main() -> None:
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="compare", version_base="1.3")
     def app(cfg: DictConfig) -> None:
+        work_in_launch_dir()
         with exit_on_bad_input("binpack.compare"):
             check_added_keys(cfg, list(HydraConfig.get().overrides.task), open_mappings=OPEN_MAPPINGS["compare"])
             if cfg.setting not in cfg.settings:

@@ -315,10 +315,9 @@ def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, lat
     }
     if physics_check is not None:
         physics, options = physics_check
-        masses = [None if r.weights is None else physics.masses_from_weights(r.weights, r.placements)
-                  for r in records]
-        _, aggregate = physics.check_packings(env.container, [r.placements for r in records],
-                                              masses=None if all(m is None for m in masses) else masses, **options)
+        masses = physics.packing_masses([{"placements": r.placements, "weights": r.weights} for r in records],
+                                        options.get("config"))
+        _, aggregate = physics.check_packings(env.container, [r.placements for r in records], masses=masses, **options)
         summary["physics"] = aggregate
     summary["wall_s"] = time.perf_counter() - start
     summary["machine"] = {"platform": platform.platform(), "torch_threads": torch.get_num_threads()}
@@ -349,11 +348,32 @@ def _physics_check(physics: dict | None):
         raise ValueError(f"eval.physics.mode must be one of {list(module.MODES)}, got {options['mode']!r}")
     if "workers" in options:
         require_int("eval.physics.workers", options["workers"], minimum=0)
+    if "config" in options:
+        options["config"] = physics_config(module, options["config"])
     try:
         module._import_mujoco()
     except ImportError as error:
         raise ValueError(f"eval.physics is on, but {error}") from None
     return module, options
+
+
+def physics_config(module, fields):
+    """``eval.physics.config`` (a mapping of :class:`binpack.physics.PhysicsConfig` fields) as that
+    config; a ``ValueError`` naming an unknown field or a value the config refuses."""
+    import dataclasses
+
+    if isinstance(fields, module.PhysicsConfig):
+        return fields
+    if not hasattr(fields, "items"):
+        raise ValueError(f"eval.physics.config must be a mapping of PhysicsConfig fields, got {fields!r}")
+    known = [field.name for field in dataclasses.fields(module.PhysicsConfig)]
+    unknown = sorted(set(fields) - set(known))
+    if unknown:
+        raise ValueError(f"unknown eval.physics.config fields {unknown}; PhysicsConfig has {known}")
+    try:
+        return module.PhysicsConfig(**{key: tuple(v) if isinstance(v, list) else v for key, v in fields.items()})
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"eval.physics.config: {error}") from None
 
 
 def policy_name(spec: str) -> str:
@@ -380,6 +400,7 @@ def _hydra_main() -> None:
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="evaluate", version_base="1.3")
     def main(cfg: DictConfig) -> None:
+        work_in_launch_dir()
         explicit = {o.lstrip("+~").split("=")[0].removeprefix("env.") for o in HydraConfig.get().overrides.task
                     if o.lstrip("+~").startswith("env.")}
         run["hydra"] = HydraConfig.get()
@@ -424,6 +445,19 @@ def _hydra_main() -> None:
         main()
     finally:
         _finish_run(run)
+
+
+def work_in_launch_dir() -> None:
+    """Inside a Hydra app of binpack: go back to the folder the command ran in when Hydra started
+    the job in its run folder (``hydra.job.chdir=true``). The apps read and write the relative
+    paths they are given (checkpoints, sequence files, ``eval.out``) from where the command ran,
+    as with the default ``chdir=false``, and their run folders by absolute path; without this an
+    evaluation would write its results into its scratch run folder, which it removes."""
+    from hydra.core.hydra_config import HydraConfig
+    from hydra.utils import get_original_cwd
+
+    if HydraConfig.get().job.chdir:
+        os.chdir(get_original_cwd())
 
 
 def _exit_on_sigterm(signum, frame) -> None:

@@ -525,6 +525,22 @@ def masses_from_weights(weights: Sequence[float], placements: Sequence[Sequence[
     return [total * w / sum(placed) for w in placed]
 
 
+def packing_masses(records: Sequence[dict], config: PhysicsConfig | None = None) -> list[list[float] | None] | None:
+    """The box masses each packing of ``records`` is simulated with (``check_packings``'s
+    ``masses``): a record's own ``masses`` (kg) when it has them, else masses in proportion to its
+    items' ``weights`` (:func:`masses_from_weights`), else None (``config.density``); None when no
+    record has either.
+
+    >>> masses = packing_masses([{"placements": [[0, 0, 0, 1, 1, 1]], "weights": [2.0]}, {"placements": []}])
+    >>> [round(masses[0][0], 6)], masses[1]
+    ([0.2], None)
+    """
+    masses = [record["masses"] if record.get("masses") is not None
+              else None if record.get("weights") is None
+              else masses_from_weights(record["weights"], record["placements"], config) for record in records]
+    return None if all(m is None for m in masses) else masses
+
+
 def check_packings(
     container: Sequence[float],
     packings: Sequence[Any],
@@ -740,11 +756,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     cfg = PhysicsConfig(**{name: getattr(args, name) for name in CONFIG_OPTIONS})
     if args.render_index is not None and args.render_index not in {r["index"] for r in records}:
         ap.exit(2, f"{ap.prog}: error: --render-index {args.render_index} is not an index in {args.placements}\n")
-    masses = [r["masses"] if r["masses"] is not None or r["weights"] is None
-              else masses_from_weights(r["weights"], r["placements"], cfg) for r in records]
     results, agg = check_packings(container, [r["placements"] for r in records], workers=args.workers,
                                   mode=args.mode, config=cfg, seed=args.seed, validate=False,
-                                  masses=None if all(m is None for m in masses) else masses)
+                                  masses=packing_masses(records, cfg))
     summary = {
         "file": str(args.placements),
         "container": list(container),

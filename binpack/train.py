@@ -572,7 +572,7 @@ def main() -> None:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig
 
-    from binpack.evaluate import CONFIG_DIR, _check_overrides, check_added_keys
+    from binpack.evaluate import CONFIG_DIR, _check_overrides, check_added_keys, work_in_launch_dir
     from binpack.factory import finish_loggers
 
     with exit_on_bad_input("binpack.train"):
@@ -582,6 +582,7 @@ def main() -> None:
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="train", version_base="1.3")
     def app(cfg: DictConfig) -> None:
+        work_in_launch_dir()
         run_dir = Path(HydraConfig.get().runtime.output_dir)
         # the run's wandb run ends with the run, failed or not: Hydra's basic launcher runs the jobs
         # of a multirun one after another in this process, each must log into its own

@@ -18,6 +18,7 @@ eval:
     enabled: false
     mode: sequential
     workers: 2
+    config: {}          # binpack.physics.PhysicsConfig fields, e.g. +eval.physics.config.friction=0.3
 
 # Hydra's run dir is a scratch folder (removed at the end), and Hydra writes no .hydra record
 # itself: eval.out changes only when a run completes, and then receives its results together

@@ -147,6 +147,21 @@ def test_cli_rejects_bad_input_clearly(tmp_path, overrides, message):
     assert not (tmp_path / "out" / "summary.json").exists()
 
 
+def test_cli_reads_and_writes_relative_paths_from_the_launch_folder_under_hydra_chdir(tmp_path):
+    # hydra.job.chdir=true starts the job in the scratch run folder, which the app removes: the
+    # results written there were lost, and relative inputs were looked for there
+    shutil.copy(ROOT / "data" / "test" / "cut1.npz", tmp_path / "mine.npz")
+    result = run_python(
+        ["-m", "binpack.evaluate", "policy=dbl", "data.path=mine.npz", "eval.out=results", "eval.num_sequences=3",
+         "eval.latency_decisions=0", "eval.progress=false", "hydra.job.chdir=true"],
+        cwd=tmp_path,
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((tmp_path / "results" / "summary.json").read_text())
+    assert summary["data_file"] == str((tmp_path / "mine.npz").resolve()) and summary["num_sequences"] == 3
+    assert (tmp_path / "results" / "evaluate.log").is_file() and (tmp_path / "results" / ".hydra").is_dir()
+
+
 def test_cli_malformed_file_fails_clearly(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("[[[2, 2]]]")
@@ -251,6 +266,22 @@ def test_cli_physics_switch_adds_the_stability_check(tmp_path, switch):
     assert result.returncode == 0, result.stderr[-2000:]
     physics = json.loads((tmp_path / "out" / "summary.json").read_text())["physics"]
     assert physics["n_packings"] == 2 and 0.0 <= physics["stable_fraction"] <= 1.0
+
+
+def test_cli_physics_config_reaches_the_simulation_and_unknown_fields_are_named(tmp_path):
+    pytest.importorskip("mujoco")
+    command = ["-m", "binpack.evaluate", "policy=dbl", "eval.num_sequences=2", "eval.latency_decisions=0",
+               "eval.progress=false", "eval.physics.enabled=true", "eval.physics.workers=1"]
+    stable = {}
+    for name, config in (("default", []), ("strict", ["+eval.physics.config.disp_tol=1e-9"])):
+        result = run_python([*command, f"eval.out={tmp_path / name}", *config])
+        assert result.returncode == 0, result.stderr[-2000:]
+        stable[name] = json.loads((tmp_path / name / "summary.json").read_text())["physics"]["stable_fraction"]
+    # a displacement tolerance below the boxes' settling by their margin: every packing moves
+    assert stable == {"default": 1.0, "strict": 0.0}
+    result = run_python([*command, f"eval.out={tmp_path / 'bad'}", "+eval.physics.config.frictoin=0.3"])
+    assert result.returncode == 2 and "unknown eval.physics.config fields ['frictoin']" in result.stderr
+    assert not (tmp_path / "bad").exists()
 
 
 def test_a_terminated_evaluation_leaves_neither_results_nor_its_scratch_folder(tmp_path):
