@@ -245,3 +245,11 @@ def test_one_atomic_writer():
         if path.name == "io.py":
             continue
         assert "mkstemp(" not in path.read_text(), f"{path.relative_to(ROOT)} writes its own temporary files"
+
+
+def test_the_readme_layout_names_every_module():
+    readme = (ROOT / "README.md").read_text()
+    layout = readme.split("## Layout", 1)[1].split("```", 2)[1]
+    unnamed = [str(path.relative_to(ROOT)) for path in module_files().values()
+               if path.name != "__init__.py" and path.name not in layout]
+    assert not unnamed, f"README 'Layout' does not name {unnamed}"
