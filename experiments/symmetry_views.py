@@ -9,7 +9,8 @@ reproduce the plain policy (checked before anything else).
 
 Each agent is validated on 1,000 generated sequences of its dataset (seed 7777, as
 ``validation.num_sequences=1000``; never the test files) with 1 view (the plain policy) and
-with all 8. The results go to ``results/symmetry_views.json``.
+with all 8, and the mean per-sequence difference is given with its standard error. The results
+go to ``results/symmetry_views.json``.
 
     python experiments/symmetry_views.py
 """
@@ -24,9 +25,12 @@ import torch
 from binpack.batched import PackingModule
 
 ROOT = Path(__file__).resolve().parents[1]
-# (checkpoint, dataset, orientations): the shipped 1-orientation CUT agents, acting with 1 and 2
+# (checkpoint, dataset, orientations): the shipped 1-orientation CUT agents, acting with 1 and 2,
+# then the shipped agents of Zhao's setting in their own (RS with 1, and the 2-orientation ones)
 AGENTS = [("checkpoints/zhao-cut1.pt", "cut1", 1), ("checkpoints/zhao-cut2.pt", "cut2", 1),
-          ("checkpoints/zhao-cut1.pt", "cut1", 2), ("checkpoints/zhao-cut2.pt", "cut2", 2)]
+          ("checkpoints/zhao-cut1.pt", "cut1", 2), ("checkpoints/zhao-cut2.pt", "cut2", 2),
+          ("checkpoints/zhao-rs.pt", "rs", 1), ("checkpoints/zhao2-rs.pt", "rs", 2),
+          ("checkpoints/zhao2-cut1.pt", "cut1", 2), ("checkpoints/zhao2-cut2.pt", "cut2", 2)]
 # (transpose, flip x, flip y); the identity first
 VIEWS = [(transpose, flip_x, flip_y) for transpose in (False, True) for flip_x in (False, True)
          for flip_y in (False, True)]
@@ -66,7 +70,7 @@ class SymmetricLogits(PackingModule):
         return {"logits": torch.log_softmax(logits.view(len(self.views), *td.batch_size, -1), -1).mean(0)}
 
 
-def validation(checkpoint: str, dataset: str, orientations: int, views) -> float:
+def validation(checkpoint: str, dataset: str, orientations: int, views) -> list[float]:
     from candidate_cap import actor_with_cap
     from common import validation_env
 
@@ -77,10 +81,12 @@ def validation(checkpoint: str, dataset: str, orientations: int, views) -> float
     actor = actor_with_cap(ROOT / checkpoint, env)  # also with 2 orientations, as init_from loads it
     policy = make_actor(SymmetricLogits(logits_module_of(actor), views)).eval() if views else actor
     records, _ = run_episodes(policy, env, SEQUENCES, progress=False)
-    return sum(r.utilization for r in records) / len(records)
+    return [r.utilization for r in records]
 
 
 def main() -> None:
+    from search_sweep import paired_difference
+
     from binpack.io import write_atomic
 
     torch.set_num_threads(1)
@@ -92,9 +98,12 @@ def main() -> None:
             if identity != plain:
                 raise SystemExit(f"the identity view gives {identity}, the plain policy {plain}")
         averaged = validation(checkpoint, dataset, orientations, VIEWS)
+        difference, error = paired_difference(averaged, plain)
         key = f"{checkpoint} {dataset} {orientations} or."
-        results[key] = {"plain": plain, "8 views": averaged}
-        print(f"{key}: plain {100 * plain:.2f}%, 8 views {100 * averaged:.2f}%", flush=True)
+        results[key] = {"plain": sum(plain) / len(plain), "8 views": sum(averaged) / len(averaged),
+                        "paired difference": difference, "paired standard error": error}
+        print(f"{key}: plain {100 * results[key]['plain']:.2f}%, 8 views {100 * results[key]['8 views']:.2f}% "
+              f"(paired {100 * difference:+.2f} +- {100 * error:.2f})", flush=True)
     write_atomic(ROOT / "experiments" / "results" / "symmetry_views.json", json.dumps(results, indent=2) + "\n")
 
 
