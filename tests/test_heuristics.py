@@ -220,6 +220,40 @@ def test_candidates_mode_follows_the_grid_choice_when_it_is_a_candidate():
     assert torch.equal(chosen[:, 0], grid_x) and torch.equal(chosen[:, 1], grid_y)
 
 
+@pytest.mark.parametrize("name", sorted(set(HEURISTICS) - {"random"}))
+def test_candidates_mode_holding_every_placement_plays_as_grid_mode(name):
+    # K = orientations x L x W: every feasible placement is a candidate, the rest padding; a padding
+    # candidate once hid a feasible placement at the origin from the rules that read the mask (EMS)
+    utilization = {}
+    for mode in ("grid", "candidates"):
+        env = PackingEnv(batch_size=16, container=(7, 5, 9), items="cut1", orientations=2, seed=3,
+                         action_mode=mode, num_candidates=2 * 7 * 5)
+        rollout = env.rollout(60, make_heuristic(name, env), break_when_any_done=False, break_when_all_done=True)
+        utilization[mode] = rollout["next", "utilization"][:, -1]
+    assert torch.equal(utilization["grid"], utilization["candidates"])
+
+
+@pytest.mark.parametrize("mode", ["grid", "candidates"])
+def test_a_rule_whose_score_is_nan_or_misshapen_is_refused_by_name(mode):
+    from binpack.heuristics.base import Heuristic
+
+    class ContactRatio(Heuristic):  # 0 / 0 on the floor
+        def score(self, placements):
+            z = placements.z.double()
+            return z / z
+
+    class OneRow(Heuristic):
+        def score(self, placements):
+            return placements.z[:, 0]
+
+    env = PackingEnv(batch_size=2, action_mode=mode)
+    td = env.reset()
+    with pytest.raises(ValueError, match="ContactRatio.score is NaN at a feasible placement"):
+        ContactRatio.from_env(env)(td.clone())
+    with pytest.raises(ValueError, match=r"OneRow.score returned \(2, 10, 10\); it must score every placement"):
+        OneRow.from_env(env)(td.clone())
+
+
 def test_unknown_heuristic_fails_clearly():
     env = PackingEnv()
     with pytest.raises(ValueError, match="unknown heuristic 'best'"):

@@ -142,9 +142,12 @@ class Heuristic(PackingModule):
         if self.action_mode == "grid":
             mask = tensordict["action_mask"].view(n, self.orientations, L, W)
         else:
-            mask = torch.zeros_like(z, dtype=torch.bool)
             grid_action, valid = self._candidate_actions(tensordict, sizes)
-            mask.view(n, -1).scatter_(1, grid_action, valid)
+            # the valid candidates' cells only: a padding candidate reads as grid action 0, and
+            # scattering its False would hide a feasible placement at the origin
+            flat = torch.zeros(n, z[0].numel() + 1, dtype=torch.bool, device=z.device)
+            flat.scatter_(1, torch.where(valid, grid_action, flat.shape[1] - 1), True)
+            mask = flat[:, :-1].view_as(z)
         return Placements(height_map.long(), sizes, z, mask, self.container)
 
     def _candidate_actions(self, tensordict: TensorDictBase, sizes: torch.Tensor):
@@ -159,15 +162,31 @@ class Heuristic(PackingModule):
     def compute(self, tensordict: TensorDictBase) -> dict[str, torch.Tensor]:
         placements = self.placements(tensordict)
         n = placements.z.shape[0]
-        score = self.score(placements).double().reshape(n, -1)
+        score = self.score(placements)
+        name = type(self).__name__
+        if not isinstance(score, torch.Tensor) or not _broadcasts_to(score.shape, placements.shape):
+            got = tuple(score.shape) if isinstance(score, torch.Tensor) else type(score).__name__
+            raise ValueError(f"{name}.score returned {got}; it must score every placement: a tensor of the "
+                             f"placements' shape {tuple(placements.shape)} (N, orientations, L, W) or one that "
+                             f"broadcasts to it")
+        score = score.double().expand(placements.shape).reshape(n, -1)
         dbl = placements.dbl_key().expand(placements.shape).reshape(n, -1)
         if self.action_mode == "grid":
             feasible = placements.mask.view(n, -1)
-            action = _best(score, dbl, feasible)
         else:
-            grid_action, valid = self._candidate_actions(tensordict, placements.sizes)
-            action = _best(score.gather(1, grid_action), dbl.gather(1, grid_action), valid)
-        return {"action": action}
+            grid_action, feasible = self._candidate_actions(tensordict, placements.sizes)
+            score, dbl = score.gather(1, grid_action), dbl.gather(1, grid_action)
+        if torch.isnan(score[feasible]).any():  # NaN ties with nothing: the choice would be action 0, infeasible
+            raise ValueError(f"{name}.score is NaN at a feasible placement (a 0/0 in the rule?); scores must be "
+                             "numbers wherever the placement is feasible")
+        return {"action": _best(score, dbl, feasible)}
+
+
+def _broadcasts_to(shape: torch.Size, target: torch.Size) -> bool:
+    try:
+        return torch.broadcast_shapes(shape, target) == target
+    except RuntimeError:
+        return False
 
 
 def _best(score: torch.Tensor, tie_break: torch.Tensor, feasible: torch.Tensor) -> torch.Tensor:
