@@ -48,8 +48,9 @@ from omegaconf import OmegaConf
 
 from binpack.checkpoint import ACTING_OPTIONS, CheckpointError, load_checkpoint, policy_from_checkpoint, save_checkpoint
 from binpack.config import RESUME_KEYS, env_kwargs
+from binpack.envs import PackingEnv
 from binpack.checks import is_import_path, require_device, require_in_range, require_int
-from binpack.evaluate import exit_on_bad_input, test_file
+from binpack.evaluate import exit_on_bad_input, played_env_config, resolve_path, test_file
 from binpack.io import write_atomic
 from binpack.rollout import run_episodes
 from binpack.factory import (
@@ -86,6 +87,19 @@ def validation_env(cfg):
         raise ValueError(f"validation.num_sequences={count}, but {getattr(env.source, 'name', 'the sequence file')} "
                          f"holds {available} sequences")
     return env
+
+
+def check_final_evaluation(cfg) -> None:
+    """With ``final_evaluation.num_sequences > 0``, read the test file the run ends by playing
+    now, before training: a missing file, one of another container or one with too few sequences
+    fails here (``ValueError``), not after the run."""
+    count = cfg.final_evaluation.num_sequences
+    if count <= 0:
+        return
+    path = resolve_path(test_file(cfg.env))
+    available = PackingEnv(batch_size=1, items=str(path), **played_env_config(env_kwargs(cfg.env))).source.num_sequences
+    if available is not None and available < count:
+        raise ValueError(f"final_evaluation.num_sequences={count}, but the test file {path} holds {available} sequences")
 
 
 def validate(actor, cfg) -> float:
@@ -354,8 +368,7 @@ def train(cfg, run_dir: Path) -> dict:
                     "first %d sequences, which training plays too, so best.pt is chosen on training sequences",
                     cfg.validation.num_sequences)
     validation_env(cfg)  # a short validation file fails here, not at the first validation
-    if cfg.final_evaluation.num_sequences > 0:
-        test_file(cfg.env)
+    check_final_evaluation(cfg)
     actor, critic, loss, target_updater, source = make_networks(cfg, probe,
                                                                 initialise=bool(cfg.init_from) and not resuming)
     optimizers = make_optimizers(cfg, loss)

@@ -332,6 +332,21 @@ def test_a_final_evaluation_without_a_test_file_is_refused_before_training(tmp_p
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
 
 
+@pytest.mark.parametrize("overrides, message", [
+    (["env.test_file=missing.npz"], "missing.npz: sequence file not found"),
+    (["final_evaluation.num_sequences=5000"], "final_evaluation.num_sequences=5000, but the test file"),
+    (["env.container=[8,12,6]"], "its sequences were written for the container [10, 10, 10]"),
+])
+def test_a_final_evaluation_that_cannot_be_played_is_refused_before_training(tmp_path, overrides, message):
+    # the test file was read only after training: a whole run, then the error
+    from binpack.train import train as run_training
+
+    cfg = tiny_config("agent=categorical", "final_evaluation.num_sequences=2", *overrides)
+    with pytest.raises(ValueError, match=re.escape(message)):
+        run_training(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
 def test_a_bad_count_exits_2_before_the_run_folder_is_made(tmp_path):
     result = train(tmp_path / "run", "optim.batch_size=0")
     assert result.returncode == 2 and "optim.batch_size must be an int >= 1, got 0" in result.stderr, result.stderr
