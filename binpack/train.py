@@ -350,6 +350,11 @@ def check_run_options(cfg) -> None:
     device = OmegaConf.select(cfg, "device")
     if device is not None:
         require_device("device", device)
+    agent = OmegaConf.select(cfg, "agent")
+    if agent is not None and is_import_path(agent.get("name")) and agent.get("diffusion"):
+        raise ValueError(f"agent.diffusion holds the diffusion agent's settings, which an agent of one's own "
+                         f"({agent.get('name')}) does not read: start from agent=categorical, and give its own "
+                         f"settings as agent.options")
 
 
 def train(cfg, run_dir: Path) -> dict:

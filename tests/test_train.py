@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 import torch
+from omegaconf import OmegaConf
 
 from helpers import logits_made_by, run_python
 
@@ -345,6 +346,17 @@ def test_a_final_evaluation_that_cannot_be_played_is_refused_before_training(tmp
     with pytest.raises(ValueError, match=re.escape(message)):
         run_training(cfg, tmp_path / "run")
     assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
+def test_diffusion_settings_for_an_agent_of_ones_own_are_refused_not_ignored():
+    from binpack.train import check_run_options
+
+    cfg = OmegaConf.create({"agent": {"name": "helpers:CandidateMLP", "diffusion": {"steps": 7}}})
+    with pytest.raises(ValueError, match=r"agent.diffusion holds the diffusion agent's settings, which an agent of "
+                                         r"one's own \(helpers:CandidateMLP\) does not read: start from agent=categorical"):
+        check_run_options(cfg)
+    check_run_options(OmegaConf.create({"agent": {"name": "diffusion", "diffusion": {"steps": 7}}}))
+    check_run_options(OmegaConf.create({"agent": {"name": "helpers:CandidateMLP"}}))
 
 
 def test_a_bad_count_exits_2_before_the_run_folder_is_made(tmp_path):
