@@ -471,14 +471,15 @@ def init_weights(path, actor, critic, agent: dict, env_config: dict) -> dict:
     if mismatched:
         raise CheckpointError(f"init_from={path}: the checkpoint's agent differs from this run's (checkpoint vs run): "
                               + ", ".join(mismatched))
+    changed = differences(payload["env"], env_config, "env")
     for name, module in (("actor", logits_module_of(actor)), ("critic", critic)):
         try:
             module.load_state_dict(payload[name])
         except (RuntimeError, KeyError) as error:
             problem = " ".join(str(error).split())[:300]
+            cause = f" it was trained in another env (checkpoint vs run): {', '.join(changed)};" if changed else ""
             raise CheckpointError(
-                f"init_from={path}: its {name} weights do not fit this run's agent ({problem})") from None
-    changed = differences(payload["env"], env_config, "env")
+                f"init_from={path}:{cause} its {name} weights do not fit this run's agent ({problem})") from None
     if changed:
         log.warning("init_from=%s was trained in another env (checkpoint vs run): %s", path, ", ".join(changed))
     return {"checkpoint": str(path), "frames": payload.get("progress", {}).get("frames")}

@@ -757,7 +757,8 @@ def test_init_from_loads_a_checkpoints_networks_before_the_sac_targets_copy_them
     ([*DIFFUSION, "loss=ppo"], "agent.critic ('value' vs 'twin_q')"),
     ([*DIFFUSION, "agent.hidden=64", "agent.diffusion.steps=20"],
      "agent.diffusion.steps (20 vs 10), agent.hidden (64 vs 32)"),
-    ([*DIFFUSION, "env.orientations=1"], "its actor weights do not fit this run's agent"),  # grid: one per orientation
+    ([*DIFFUSION, "env.orientations=1"],  # grid: one per orientation
+     "it was trained in another env (checkpoint vs run): "),
 ])
 def test_init_from_refuses_a_checkpoint_whose_networks_differ(tmp_path, other, problem):
     from binpack.checkpoint import CheckpointError
