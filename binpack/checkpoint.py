@@ -34,7 +34,7 @@ from pathlib import Path
 import torch
 
 from binpack.config import SHAPE_KEYS  # env keywords a policy's networks depend on: a mismatch cannot be evaluated
-from binpack.io import save_torch
+from binpack.io import check_output_file, save_torch
 from binpack.modules.policy import logits_module_of
 from binpack.modules.search import CriticLookahead
 
@@ -268,6 +268,10 @@ def _one_line(error: BaseException, limit: int = 300) -> str:
 def export(source, target, half: bool = True) -> None:
     """Copy a checkpoint without its resume-only parts (optimisers, target critics), with
     the weights stored in float16 when ``half`` (loading casts them back to float32)."""
+    try:
+        check_output_file(target, "export target")
+    except ValueError as error:
+        raise CheckpointError(str(error)) from None
     payload = load_checkpoint(source)
 
     def shrink(state: dict) -> dict:

@@ -432,6 +432,9 @@ def _hydra_main() -> None:
                 threads=cfg.eval.threads,
             )
         out = Path(cfg.eval.out)
+        if (out / "summary.json").is_file():  # a sweep's jobs share one eval.out unless it names what they vary
+            log.warning("%s held an earlier evaluation: replaced (give each evaluation its own eval.out to keep both)",
+                        out)
         with exit_on_bad_input("binpack.evaluate"):
             try:
                 write_evaluation(out, summary, records, extra=_run_record(cfg, run["hydra"]))

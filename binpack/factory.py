@@ -172,11 +172,14 @@ def check_agent_acts(actor, env: PackingEnv) -> None:
     name = type(logits_module_of(actor)).__name__
     try:
         with torch.no_grad():
-            actor(env.reset())
+            out = actor(env.reset())
     except Exception as error:
         problem = " ".join(str(error).split())[:400]
         raise ValueError(f"agent {name} fails on the env's first observation ({type(error).__name__}: {problem})"
                          ) from None
+    if not torch.isfinite(out["logits"][out["action_mask"]]).all():  # sampling them would fail in the collector
+        raise ValueError(f"agent {name} returns logits that are NaN or infinite at feasible actions of the env's "
+                         f"first observation")
 
 
 def make_loss(cfg, actor, critic):

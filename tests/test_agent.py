@@ -722,6 +722,10 @@ def test_an_agent_that_does_not_fit_its_env_is_refused_by_name_when_it_first_act
         def raw_logits(self, td, observation, train):
             return super().raw_logits(td, observation, train)[0][:, :1], None
 
+    class NaNLogits(CandidateMLP):  # sampled, they fail inside the collector
+        def raw_logits(self, td, observation, train):
+            return super().raw_logits(td, observation, train)[0] * torch.nan, None
+
     candidates = PackingEnv(batch_size=2, items="rs", orientations=2, action_mode="candidates", num_candidates=16)
     grid = PackingEnv(batch_size=2, items="rs", orientations=2)
     shape = dict(container=(10, 10, 10), orientations=2, action_mode="candidates", num_candidates=16)
@@ -731,6 +735,8 @@ def test_an_agent_that_does_not_fit_its_env_is_refused_by_name_when_it_first_act
                                           r"FiveLogits.raw_logits returned logits of shape \(2, 5\); the env's "
                                           r"actions need \(2, 16\)"),
         (OneColumn(**shape), candidates, r"OneColumn.raw_logits returned logits of shape \(2, 1\)"),
+        (NaNLogits(**shape), candidates, r"agent NaNLogits returns logits that are NaN or infinite at feasible "
+                                         r"actions of the env's first observation"),
         (CandidateMLP(**shape, mask_predictor=MaskPredictor(8, 16)), candidates,
          r"CandidateMLP.raw_logits returned no embedding \(None\), which its mask predictor reads"),
         (CandidateMLP(**{**shape, "action_mode": "grid"}), grid,

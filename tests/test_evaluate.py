@@ -162,6 +162,16 @@ def test_cli_reads_and_writes_relative_paths_from_the_launch_folder_under_hydra_
     assert (tmp_path / "results" / "evaluate.log").is_file() and (tmp_path / "results" / ".hydra").is_dir()
 
 
+def test_cli_warns_when_it_replaces_an_earlier_evaluation(tmp_path):
+    command = ["-m", "binpack.evaluate", "policy=dbl", f"eval.out={tmp_path / 'out'}", "eval.num_sequences=2",
+               "eval.latency_decisions=0", "eval.progress=false"]
+    first = run_python(command)
+    assert first.returncode == 0 and "held an earlier evaluation" not in first.stdout + first.stderr
+    second = run_python([*command, "eval.num_sequences=3"])
+    assert second.returncode == 0 and f"{tmp_path / 'out'} held an earlier evaluation: replaced" in second.stdout + second.stderr
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["num_sequences"] == 3
+
+
 def test_cli_malformed_file_fails_clearly(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text("[[[2, 2]]]")

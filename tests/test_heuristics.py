@@ -304,3 +304,14 @@ def test_a_rule_of_ones_own_is_named_by_import_path_wherever_a_heuristics_name_g
                           ("nope", "expected one of")):
         with pytest.raises(ValueError, match=message):
             make_heuristic(spec, env)
+
+
+def test_a_heuristic_is_built_for_a_packing_env_and_runs_on_a_batched_envs_states():
+    from torchrl.envs import SerialEnv
+
+    batched = SerialEnv(2, lambda: PackingEnv(batch_size=3, orientations=2))
+    with pytest.raises(TypeError, match="BestFit is built for a binpack PackingEnv, got SerialEnv"):
+        make_heuristic("best_fit", batched)
+    td = batched.reset()
+    action = make_heuristic("best_fit", PackingEnv(batch_size=3, orientations=2))(td)["action"]
+    assert action.shape == (2, 3) and bool(td["action_mask"].gather(-1, action.unsqueeze(-1)).all())

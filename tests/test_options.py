@@ -58,6 +58,16 @@ def test_an_export_again_of_the_same_checkpoint_writes_the_same_bytes(tiny_diffu
     assert (tmp_path / "a.pt").read_bytes() == (tmp_path / "b.pt").read_bytes()
 
 
+def test_an_export_to_a_folder_is_refused_by_name(tiny_diffusion_checkpoint, tmp_path):
+    from binpack.checkpoint import CheckpointError
+
+    path, _ = tiny_diffusion_checkpoint
+    before = sorted(tmp_path.iterdir())
+    with pytest.raises(CheckpointError, match=f"export target {tmp_path} is a directory, not a file"):
+        export(path, tmp_path)
+    assert sorted(tmp_path.iterdir()) == before  # no temporary file left beside it
+
+
 def test_the_schedule_length_of_a_checkpoint_is_not_an_option(tiny_diffusion_checkpoint):
     path, env = tiny_diffusion_checkpoint
     policy_from_checkpoint(path, env, sampler="ddim", sample_steps=2)

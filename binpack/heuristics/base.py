@@ -119,6 +119,12 @@ class Heuristic(PackingModule):
     @classmethod
     def from_env(cls, env, **kwargs) -> "Heuristic":
         """Build for ``env`` (a :class:`~binpack.envs.PackingEnv`)."""
+        from binpack.envs import PackingEnv
+
+        if not isinstance(env, PackingEnv):
+            raise TypeError(f"{cls.__name__} is built for a binpack PackingEnv, got {type(env).__name__}: for a "
+                            "SerialEnv or ParallelEnv of PackingEnvs, build it for one of its envs (they share the "
+                            "settings) and run it on the batched env's tensordicts")
         return cls(
             env.container,
             env.num_orientations,
