@@ -57,7 +57,7 @@ def main() -> None:
     from binpack.checkpoint import export, load_checkpoint
     from binpack.compare import env_preset
     from binpack.config import env_kwargs
-    from binpack.evaluate import evaluate, test_file, trained_env, write_evaluation
+    from binpack.evaluate import evaluate, file_sha256, test_file, trained_env, write_evaluation
     from binpack.io import write_atomic
 
     from afterstate_fit import afterstate_path
@@ -82,8 +82,12 @@ def main() -> None:
         policy = runs[name]
         if name in SHIPPED:
             policy = ROOT / "checkpoints" / f"{SHIPPED[name]}.pt"
-            if runs[name] is not None:
+            if runs[name] is not None:  # the run's best.pt is what ships: exported over the committed file
+                before = file_sha256(policy) if policy.exists() else None
                 export(runs[name], policy)
+                if file_sha256(policy) != before:
+                    print(f"shipped {runs[name].relative_to(ROOT)} as {policy.relative_to(ROOT)}, replacing the "
+                          f"committed one", flush=True)
         trained = load_checkpoint(policy)
         dataset = trained["config"]["env"]["dataset"]
         preset = env_preset(dataset)
