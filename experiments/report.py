@@ -187,6 +187,8 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "categorical-paper-rs": "categorical actor",
     "ppo-paper-rs": "categorical actor, PPO",
     "ppo-diffusion-paper-rs": "diffusion actor, PPO",
+    "ppo-paper-rs-seed1": "categorical actor, PPO, seed 1",
+    "ppo-diffusion-paper-rs-seed1": "diffusion actor, PPO, seed 1",
     "paper-rs-teacher": "search teacher from 500k frames",
     "paper-cut1": "shipped configuration (CUT-1)",
     "paper-cut1-teacher": "search teacher from 500k frames (CUT-1)",
@@ -260,7 +262,10 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
     "zhao2-rs-ppo-diffusion-distil10": "2 orientations, RS, the distillation at 10 times the teacher's weight; stopped "
                                        "at 115k (100k: 61.3%)",
 }
-SEEDS = {"RS seeds 0-2": ("paper-rs", "paper-rs-seed1", "paper-rs-seed2")}
+# label -> (runs, the frames their validation is compared at)
+SEEDS = {"RS seeds 0-2": (("paper-rs", "paper-rs-seed1", "paper-rs-seed2"), 600_000),
+         "PPO, categorical actor, seeds 0-1": (("ppo-paper-rs", "ppo-paper-rs-seed1"), 400_000),
+         "PPO, diffusion actor, seeds 0-1": (("ppo-diffusion-paper-rs", "ppo-diffusion-paper-rs-seed1"), 400_000)}
 LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (RS, paper setting)
     "paper-rs": "`scale_diffusion` (shipped), seed 0",
     "paper-rs-seed1": "`scale_diffusion`, seed 1",
@@ -282,9 +287,11 @@ LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (
     "paper-rs-chain2-act2": "the same, acting with the 2-step chain too, seed 0, 2.4M frames",
     "paper-rs-chain2-act2-long": "`paper-rs-chain2-act2` continued to 4.4M frames (best at 3.8M)",
 }
-SMALL_SEEDS = {**SEEDS, "`scale_small` seeds 0-2": ("paper-rs-small", "paper-rs-seed1-small", "paper-rs-seed2-small"),
-               "2-step chain, batch 512, seeds 1-2": ("paper-rs-seed1-chain2", "paper-rs-seed2-chain2"),
-               "2-step chain acting with it, seeds 1-2": ("paper-rs-seed1-chain2-act2", "paper-rs-seed2-chain2-act2")}
+SMALL_SEEDS = {"RS seeds 0-2": SEEDS["RS seeds 0-2"],
+               "`scale_small` seeds 0-2": (("paper-rs-small", "paper-rs-seed1-small", "paper-rs-seed2-small"), 600_000),
+               "2-step chain, batch 512, seeds 1-2": (("paper-rs-seed1-chain2", "paper-rs-seed2-chain2"), 600_000),
+               "2-step chain acting with it, seeds 1-2": (("paper-rs-seed1-chain2-act2", "paper-rs-seed2-chain2-act2"),
+                                                          600_000)}
 CHECKPOINTS = (200_000, 400_000, 600_000, 1_200_000, 2_400_000)
 ZHAO_CHECKPOINTS = (0, 200_000, 400_000, 600_000, 1_000_000, 1_400_000, 2_000_000, 2_200_000, 2_400_000)
 
@@ -304,10 +311,11 @@ def frames_label(frames: int) -> str:
 
 
 def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...],
-                       seeds: dict[str, tuple[str, ...]] | None = None, seed_frames: int = 600_000) -> str:
+                       seeds: dict[str, tuple[tuple[str, ...], int]] | None = None) -> str:
     """Validation utilisation (200 generated sequences, seed 7777) of ``runs`` at the same frame
-    counts, each run's test result, and for each group of ``seeds`` ({label: runs}) the spread of
-    its runs at ``seed_frames``."""
+    counts, each run's test result, and for each group of ``seeds`` ({label: (runs, frames)}) the
+    spread of its runs' validation at those frames, and of their test results where each run's
+    best.pt was saved at about as many frames."""
     head = " | ".join(frames_label(f) for f in checkpoints)
     lines = [f"| run | varies | validation at {head} | test (best.pt, frames when saved) |",
              "|---|---|" + "---|" * len(checkpoints) + "---|"]
@@ -315,22 +323,43 @@ def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...],
         values = [validation_at(run, f) for f in checkpoints]
         if all(v is None for v in values):
             continue
-        test = agent(run, "trained chain")
-        path = RESULTS / "agents" / f"{run}.json"
-        frames = json.loads(path.read_text())["progress"]["frames"] if path.exists() else None
-        tested = f"{100 * test['utilization_mean']:.1f}% ({frames / 1e6:.1f}M)" if test else "–"
+        test, frames = result_on_test(run)
+        shown = f"{100 * test:.1f}% ({frames / 1e6:.1f}M)" if test is not None else "–"
         lines.append(f"| `{run}` | {varies} | " + " | ".join("–" if v is None else f"{100 * v:.1f}%" for v in values)
-                     + f" | {tested} |")
-    for label, group in (seeds or {}).items():
+                     + f" | {shown} |")
+    for label, (group, seed_frames) in (seeds or {}).items():
         at_seed_frames = [100 * v for v in (validation_at(run, seed_frames) for run in group) if v is not None]
         if len(at_seed_frames) < 2:
             continue
-        mean = sum(at_seed_frames) / len(at_seed_frames)
-        spread = (sum((v - mean) ** 2 for v in at_seed_frames) / (len(at_seed_frames) - 1)) ** 0.5
         cells = [""] * len(checkpoints)
-        cells[checkpoints.index(seed_frames)] = f"{mean:.1f}% ± {spread:.1f}"
-        lines.append(f"| {label} | mean ± std at {frames_label(seed_frames)} | " + " | ".join(cells) + " | |")
+        cells[checkpoints.index(seed_frames)] = mean_and_spread(at_seed_frames)
+        tests = [result_on_test(run) for run in group]
+        # only where every run's best.pt was saved near those frames (a best.pt from 200k or 2.4M
+        # beside a validation spread at 600k would describe other agents)
+        near = all(t is not None and f is not None and 0.9 * seed_frames <= f <= 1.3 * seed_frames for t, f in tests)
+        test_cell = mean_and_spread([100 * t for t, _ in tests]) if near else ""
+        lines.append(f"| {label} | mean ± std at {frames_label(seed_frames)} | " + " | ".join(cells)
+                     + f" | {test_cell} |")
     return "\n".join(lines) + "\n"
+
+
+def result_on_test(run: str) -> tuple[float | None, int | None]:
+    """The test utilisation of a run's best.pt (its trained chain) and the frames it was saved at."""
+    test = agent(run, "trained chain")
+    path = RESULTS / "agents" / f"{run}.json"
+    frames = json.loads(path.read_text())["progress"]["frames"] if path.exists() else None
+    return (test["utilization_mean"] if test else None), frames
+
+
+def mean_and_spread(values: list[float]) -> str:
+    """``mean% ± sample standard deviation`` of percentages.
+
+    >>> mean_and_spread([75.6, 75.9])
+    '75.8% ± 0.2'
+    """
+    mean = sum(values) / len(values)
+    spread = (sum((v - mean) ** 2 for v in values) / (len(values) - 1)) ** 0.5
+    return f"{mean:.1f}% ± {spread:.1f}"
 
 
 def policy_q_table() -> str:
