@@ -188,7 +188,9 @@ EQUAL_FRAMES = {  # run -> what it varies against the shipped paper-setting agen
     "ppo-paper-rs": "categorical actor, PPO",
     "ppo-diffusion-paper-rs": "diffusion actor, PPO",
     "ppo-paper-rs-seed1": "categorical actor, PPO, seed 1",
+    "ppo-paper-rs-seed2": "categorical actor, PPO, seed 2",
     "ppo-diffusion-paper-rs-seed1": "diffusion actor, PPO, seed 1",
+    "ppo-diffusion-paper-rs-seed2": "diffusion actor, PPO, seed 2",
     "paper-rs-teacher": "search teacher from 500k frames",
     "paper-cut1": "shipped configuration (CUT-1)",
     "paper-cut1-teacher": "search teacher from 500k frames (CUT-1)",
@@ -264,8 +266,9 @@ ZHAO_PILOTS = {  # run -> what it varies against SAC in the same env (Zhao setti
 }
 # label -> (runs, the frames their validation is compared at)
 SEEDS = {"RS seeds 0-2": (("paper-rs", "paper-rs-seed1", "paper-rs-seed2"), 600_000),
-         "PPO, categorical actor, seeds 0-1": (("ppo-paper-rs", "ppo-paper-rs-seed1"), 400_000),
-         "PPO, diffusion actor, seeds 0-1": (("ppo-diffusion-paper-rs", "ppo-diffusion-paper-rs-seed1"), 400_000)}
+         "PPO, categorical actor, seeds 0-2": (("ppo-paper-rs", "ppo-paper-rs-seed1", "ppo-paper-rs-seed2"), 400_000),
+         "PPO, diffusion actor, seeds 0-2": (("ppo-diffusion-paper-rs", "ppo-diffusion-paper-rs-seed1",
+                                              "ppo-diffusion-paper-rs-seed2"), 400_000)}
 LEARNER_SIZE = {  # run -> its learner against the shipped scale_diffusion one (RS, paper setting)
     "paper-rs": "`scale_diffusion` (shipped), seed 0",
     "paper-rs-seed1": "`scale_diffusion`, seed 1",
@@ -329,7 +332,7 @@ def equal_frames_table(runs: dict[str, str], checkpoints: tuple[int, ...],
                      + f" | {shown} |")
     for label, (group, seed_frames) in (seeds or {}).items():
         at_seed_frames = [100 * v for v in (validation_at(run, seed_frames) for run in group) if v is not None]
-        if len(at_seed_frames) < 2:
+        if len(at_seed_frames) < len(group):  # a group's row once each of its runs has been validated there
             continue
         cells = [""] * len(checkpoints)
         cells[checkpoints.index(seed_frames)] = mean_and_spread(at_seed_frames)

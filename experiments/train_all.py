@@ -35,6 +35,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "categorical-paper-rs": 2_400_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
           "ppo-diffusion-paper-rs": 400_000, "ppo-paper-rs-seed1": 500_000, "ppo-diffusion-paper-rs-seed1": 400_000,
+          "ppo-paper-rs-seed2": 500_000, "ppo-diffusion-paper-rs-seed2": 400_000,
           "zhao-cut1-ppo-diffusion": 2_000_000,
           "zhao-cut2-ppo-diffusion": 2_000_000, "zhao2-cut1-ppo-diffusion": 2_000_000,
           "zhao2-cut2-ppo-diffusion": 1_400_000, "zhao2-rs-ppo-diffusion": 1_400_000,
@@ -132,9 +133,10 @@ def runs() -> dict[str, list[str]]:
     # PPO with the paper's actor: the diffusion chain (DDIM 5), its noise stored with each
     # transition so the log-probability of a stored action is exact
     table["ppo-diffusion-paper-rs"] = ["+experiment=scale_ppo_diffusion", "agent=diffusion", "env=rs", *SETTINGS["paper"]]
-    # a second seed of each PPO actor (diffusion ahead of categorical by 1.2 test points with seed 0)
+    # more seeds of each PPO actor (diffusion ahead of categorical by 1.2 test points with seed 0)
     for name in ("ppo-paper-rs", "ppo-diffusion-paper-rs"):
-        table[f"{name}-seed1"] = [*table[name], "seed=1"]
+        for seed in (1, 2):
+            table[f"{name}-seed{seed}"] = [*table[name], f"seed={seed}"]
     # the Zhao CUT gap, each against zhao-cut1's first 1,000,000 frames: on-policy (PPO, the
     # categorical actor: Zhao et al. trained on-policy); the critic alone for the first 300,000
     # frames (the actor stays the soft best fit of its prior meanwhile)
