@@ -34,9 +34,7 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "zhao-rs": 2_000_000, "zhao-cut1": 2_400_000, "zhao-cut2": 2_000_000,
           "categorical-paper-rs": 2_400_000, "paper-rs-seed1": 600_000, "paper-rs-seed2": 600_000,
           "paper-rs-teacher": 600_000, "paper-cut1-teacher": 600_000, "ppo-paper-rs": 500_000,
-          "ppo-diffusion-paper-rs": 400_000, "ppo-paper-rs-seed1": 500_000, "ppo-diffusion-paper-rs-seed1": 400_000,
-          "ppo-paper-rs-seed2": 500_000, "ppo-diffusion-paper-rs-seed2": 400_000,
-          "zhao-cut1-ppo-diffusion": 2_000_000,
+          "ppo-diffusion-paper-rs": 400_000, "zhao-cut1-ppo-diffusion": 2_000_000,
           "zhao-cut2-ppo-diffusion": 2_000_000, "zhao2-cut1-ppo-diffusion": 2_000_000,
           "zhao2-cut2-ppo-diffusion": 1_400_000, "zhao2-rs-ppo-diffusion": 1_400_000,
           "paper-rs-centre": 600_000, "paper-rs-centre-teacher": 600_000,
@@ -61,6 +59,10 @@ BUDGET = {"paper-rs": 2_400_000, "paper-cut1": 2_800_000, "paper-cut2": 3_000_00
           "paper-rs-seed2-chain2": 600_000, "paper-rs-seed1-chain2-lr": 600_000, "paper-rs-seed1-chain2-anneal": 600_000,
           "paper-rs-seed1-chain2-act2": 600_000, "paper-rs-seed2-chain2-act2": 600_000,
           "paper-rs-chain2": 2_400_000, "paper-rs-chain2-act2": 2_400_000, "paper-rs-chain2-act2-long": 4_400_000}
+# more seeds of a run: "<run>-seed<k>", the run's overrides and budget with seed=k (the PPO actors:
+# diffusion ahead of categorical by 1.2 test points with seed 0)
+SEEDED = {"ppo-paper-rs": (1, 2), "ppo-diffusion-paper-rs": (1, 2)}
+BUDGET.update({f"{run}-seed{seed}": BUDGET[run] for run, seeds in SEEDED.items() for seed in seeds})
 
 
 # runs that go on from another run's last checkpoint (their folder starts as a copy of the
@@ -133,9 +135,8 @@ def runs() -> dict[str, list[str]]:
     # PPO with the paper's actor: the diffusion chain (DDIM 5), its noise stored with each
     # transition so the log-probability of a stored action is exact
     table["ppo-diffusion-paper-rs"] = ["+experiment=scale_ppo_diffusion", "agent=diffusion", "env=rs", *SETTINGS["paper"]]
-    # more seeds of each PPO actor (diffusion ahead of categorical by 1.2 test points with seed 0)
-    for name in ("ppo-paper-rs", "ppo-diffusion-paper-rs"):
-        for seed in (1, 2):
+    for name, seeds in SEEDED.items():
+        for seed in seeds:
             table[f"{name}-seed{seed}"] = [*table[name], f"seed={seed}"]
     # the Zhao CUT gap, each against zhao-cut1's first 1,000,000 frames: on-policy (PPO, the
     # categorical actor: Zhao et al. trained on-policy); the critic alone for the first 300,000

@@ -27,6 +27,7 @@ from tensordict import TensorDictBase
 
 from binpack.batched import EnvShape, PackingModule
 from binpack.checks import require_int
+from binpack.envs import PackingEnv
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
 
 
@@ -119,8 +120,6 @@ class Heuristic(PackingModule):
     @classmethod
     def from_env(cls, env, **kwargs) -> "Heuristic":
         """Build for ``env`` (a :class:`~binpack.envs.PackingEnv`)."""
-        from binpack.envs import PackingEnv
-
         if not isinstance(env, PackingEnv):
             raise TypeError(f"{cls.__name__} is built for a binpack PackingEnv, got {type(env).__name__}: for a "
                             "SerialEnv or ParallelEnv of PackingEnvs, build it for one of its envs (they share the "
