@@ -5,7 +5,7 @@ A checkpoint is a ``torch.save`` dict of plain data (loaded with ``weights_only=
 ``agent`` (the agent config, its critic kind included), ``config`` (the whole resolved training
 config), ``actor`` (the logits module's) and ``critic`` state dicts, and for resuming ``loss``
 (target critics, temperature), ``optimizers``, ``progress`` (frames, updates, best
-validation, wall time) and ``rng`` (torch's RNG state), and optionally ``afterstate`` (a fitted
+validation, wall time) and ``rng`` (torch's RNG states: ``cpu``, and ``cuda`` once a GPU is in use), and optionally ``afterstate`` (a fitted
 :class:`~binpack.modules.afterstate.AfterstateValue` for the search: ``config``, ``weights``,
 ``fit``; or an ensemble's ``members``, each ``config`` and ``weights``, and ``fit``;
 :func:`with_afterstate`). :func:`export` drops the resume-only parts for shipping.

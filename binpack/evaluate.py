@@ -98,8 +98,9 @@ def test_file(env_cfg, instead: str | None = None) -> str:
 def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozenset()) -> dict:
     """``env_config`` with the settings a checkpoint policy was trained in (orientations, support
     rule, action space, ...) in place of the preset's, except the keys in ``explicit`` (those the
-    user set on the command line). The adopted keys are :data:`binpack.config.TRAINED_KEYS`.
-    Other policies get ``env_config`` unchanged.
+    user set on the command line; a dotted key, ``support_params.com_min_fraction``, keeps that
+    entry of a mapping and adopts the rest). The adopted keys are
+    :data:`binpack.config.TRAINED_KEYS`. Other policies get ``env_config`` unchanged.
 
     Example:
         >>> trained_env({"orientations": 6}, "dbl")
@@ -108,7 +109,15 @@ def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozens
     if not str(policy_spec).endswith(".pt"):
         return env_config
     trained = load_checkpoint(resolve_path(policy_spec))["env"]
-    adopted = {k: trained[k] for k in TRAINED_KEYS if k in trained and k not in explicit}
+    adopted = {}
+    for key in TRAINED_KEYS:
+        if key not in trained or key in explicit:
+            continue
+        entries = {e.split(".")[1] for e in explicit if e.startswith(key + ".")}
+        if entries and isinstance(trained[key], dict):
+            adopted[key] = {**trained[key], **{e: env_config[key][e] for e in entries}}
+        else:
+            adopted[key] = trained[key]
     if "container" in adopted:
         adopted["container"] = tuple(adopted["container"])
     return {**env_config, **adopted}

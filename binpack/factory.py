@@ -36,6 +36,7 @@ from binpack.checks import class_from_path, is_import_path
 from binpack.config import env_kwargs
 from binpack.config import plain as _plain
 from binpack.envs import PackingEnv
+from binpack.envs.packing import num_actions
 from binpack.modules import (
     CandidateFeatures,
     CategoricalLogits,
@@ -47,13 +48,13 @@ from binpack.modules import (
     logits_module_of,
     make_actor,
 )
-from binpack.modules.policy import num_actions
+from binpack.modules.encoder import observation_in_keys
 from binpack.objectives import PackingPPOLoss, PackingSACLoss
 
 AGENTS = ("diffusion", "categorical")
 CRITICS = ("twin_q", "value")
 LOSSES = ("sac", "ppo")
-STORED_KEYS = ("height_map", "items", "action_mask", "candidates", "candidate_features")
+STORED_KEYS = tuple(observation_in_keys("candidates"))  # what the networks read, in either action mode
 
 
 def make_env(cfg, batch_size: int, seed: int | None = None, items=None) -> PackingEnv:

@@ -86,7 +86,7 @@ def run_episodes(
     bar = _progress(num_sequences, progress)
     start = time.perf_counter()
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        reset = torch.zeros(batch, 1, dtype=torch.bool)
+        reset = torch.zeros(batch, 1, dtype=torch.bool, device=env.device)
         reset[: min(batch, num_sequences)] = True
         td = env.reset(_reset_td(env, reset))
         live = reset.squeeze(1).clone()
@@ -110,7 +110,7 @@ def run_episodes(
                 left = max(0, stop - env.next_sequence_index)
                 restart = finished.nonzero().squeeze(1)[:left]
                 if len(restart):
-                    flags = torch.zeros(batch, 1, dtype=torch.bool)
+                    flags = torch.zeros(batch, 1, dtype=torch.bool, device=env.device)
                     flags[restart] = True
                     td.set("_reset", flags)
                     td = env.reset(td)
@@ -125,7 +125,8 @@ def run_episodes(
 def _reset_td(env: PackingEnv, flags: torch.Tensor):
     """A partial reset of the slots in ``flags``; the others stay ended (nothing to play)."""
     idle = ~flags
-    return TensorDict({"_reset": flags, "done": idle, "terminated": idle.clone()}, batch_size=env.batch_size)
+    return TensorDict({"_reset": flags, "done": idle, "terminated": idle.clone()}, batch_size=env.batch_size,
+                      device=env.device)
 
 
 def _progress(total: int, enabled: bool):

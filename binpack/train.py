@@ -137,13 +137,13 @@ class SearchTeacher:
     own actor and critic, or with ``loss.teacher.policy`` on a fixed trained agent's (a checkpoint
     of this env: distillation of that agent's search)."""
 
-    def __init__(self, cfg, actor, critic, probe) -> None:
+    def __init__(self, cfg, actor, critic, shape_env) -> None:
         self.cfg = cfg
         options = {k: v for k, v in cfg.loss.teacher.items() if k not in ("fraction", "start_frames", "policy")}
         if cfg.loss.teacher.policy:
-            self.search = policy_from_checkpoint(cfg.loss.teacher.policy, probe, search=options).to(cfg.device)
+            self.search = policy_from_checkpoint(cfg.loss.teacher.policy, shape_env, search=options).to(cfg.device)
         else:
-            self.search = CriticLookahead.from_env(probe, actor, critic, gamma=cfg.loss.gamma, **options)
+            self.search = CriticLookahead.from_env(shape_env, actor, critic, gamma=cfg.loss.gamma, **options).to(cfg.device)
 
     def label(self, batch, frames: int):
         """``batch`` with ``teacher_action`` set (unchanged before ``start_frames``)."""
@@ -157,21 +157,21 @@ class SearchTeacher:
         return batch
 
 
-def search_teacher(cfg, actor, critic, probe) -> SearchTeacher | None:
-    return SearchTeacher(cfg, actor, critic, probe) if cfg.loss.teacher_weight else None
+def search_teacher(cfg, actor, critic, shape_env) -> SearchTeacher | None:
+    return SearchTeacher(cfg, actor, critic, shape_env) if cfg.loss.teacher_weight else None
 
 
 class SACLearner:
     """Replay and SAC updates at ``optim.replay_ratio`` sampled transitions per frame, with the
     search teacher's labels when ``loss.teacher_weight`` is set."""
 
-    def __init__(self, cfg, loss: PackingSACLoss, target_updater, optimizers, probe) -> None:
+    def __init__(self, cfg, loss: PackingSACLoss, target_updater, optimizers, shape_env) -> None:
         self.cfg, self.loss, self.target_updater, self.optimizers = cfg, loss, target_updater, optimizers
-        self.container = probe.container
+        self.container = shape_env.container
         self.buffer = make_replay_buffer(cfg)
         self.credit = 0.0
         self.parameters = [list(loss.actor.parameters()), list(loss.qvalue_network_params.values(True, True))]
-        self.teacher = search_teacher(cfg, loss.actor, loss.qvalue_network, probe)
+        self.teacher = search_teacher(cfg, loss.actor, loss.qvalue_network, shape_env)
 
     def learn(self, batch, progress: dict) -> dict[str, float]:
         cfg = self.cfg
@@ -202,12 +202,12 @@ class PPOLearner:
     """GAE on the collected batch, then ``loss.epochs`` passes of minibatch PPO updates, with
     the search teacher's labels when ``loss.teacher_weight`` is set."""
 
-    def __init__(self, cfg, loss, optimizers, probe) -> None:
+    def __init__(self, cfg, loss, optimizers, shape_env) -> None:
         self.cfg, self.loss, self.optimizers = cfg, loss, optimizers
         self.advantage = make_advantage(cfg, loss.critic_network)
         self.parameters = [list(loss.actor_network_params.values(True, True)),
                            list(loss.critic_network_params.values(True, True))]
-        self.teacher = search_teacher(cfg, loss.actor_network, loss.critic_network, probe)
+        self.teacher = search_teacher(cfg, loss.actor_network, loss.critic_network, shape_env)
 
     def learn(self, batch, progress: dict) -> dict[str, float]:
         cfg = self.cfg
@@ -253,9 +253,26 @@ def stop_on_sigterm():
         signal.signal(signal.SIGTERM, previous)
 
 
-def run_config(cfg, probe) -> dict:
+def rng_state() -> dict:
+    """torch's RNG states: the CPU generator's (``cpu``) and, once CUDA is in use, each GPU's (``cuda``)."""
+    state = {"cpu": torch.get_rng_state()}
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def restore_rng(state) -> None:
+    """Set the states :func:`rng_state` recorded (or a CPU state alone, as checkpoints recorded it before)."""
+    if isinstance(state, torch.Tensor):
+        state = {"cpu": state}
+    torch.set_rng_state(state["cpu"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def run_config(cfg, shape_env) -> dict:
     """The env settings a checkpoint records (and a resume must match)."""
-    return {**env_kwargs(cfg.env), "container": list(probe.container), "items": cfg.env["items"]}
+    return {**env_kwargs(cfg.env), "container": list(shape_env.container), "items": cfg.env["items"]}
 
 
 def check_resume(payload: dict, env_config: dict, agent: dict, path: Path) -> None:
@@ -363,18 +380,23 @@ def train(cfg, run_dir: Path) -> dict:
     torch.manual_seed(cfg.seed)
     torch.set_num_threads(cfg.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
-    probe = make_env(cfg, batch_size=1)
+    shape_env = make_env(cfg, batch_size=1)  # the run's env at batch 1: what networks and checkpoints are built for
     checkpoint_path = run_dir / "checkpoint.pt"
     resuming = cfg.resume and checkpoint_path.exists()
     if not resuming:
         start_fresh(run_dir)
-    if probe.source.num_sequences is not None and cfg.validation.get("items") is None:
+    if shape_env.source.num_sequences is not None and cfg.validation.get("items") is None:
         log.warning("env.items is a sequence file and validation.items is not set: validation plays the file's "
                     "first %d sequences, which training plays too, so best.pt is chosen on training sequences",
                     cfg.validation.num_sequences)
-    validation_env(cfg)  # a short validation file fails here, not at the first validation
+    validation = validation_env(cfg)  # a short validation file fails here, not at the first validation
+    longest, trained_longest = validation.source.side_range[1], shape_env.source.side_range[1]
+    if longest > trained_longest:
+        raise ValueError(f"validation.items holds items with sides up to {longest}, longer than the training items' "
+                         f"{trained_longest}: the networks are built for the training items' sides and would "
+                         f"describe longer ones wrongly")
     check_final_evaluation(cfg)
-    actor, critic, loss, target_updater, source = make_networks(cfg, probe,
+    actor, critic, loss, target_updater, source = make_networks(cfg, shape_env,
                                                                 initialise=bool(cfg.init_from) and not resuming)
     optimizers = make_optimizers(cfg, loss)
     agent = agent_config(cfg)
@@ -383,7 +405,7 @@ def train(cfg, run_dir: Path) -> dict:
     progress = {"frames": 0, "updates": 0, "sampled": 0, "episodes": 0, "best_validation": -1.0, "wall_s": 0.0}
     if source is not None:
         progress["init_from"] = source
-    env_config = run_config(cfg, probe)
+    env_config = run_config(cfg, shape_env)
     full_config = OmegaConf.to_container(cfg, resolve=True)
     if resuming:
         payload = load_checkpoint(checkpoint_path)
@@ -391,7 +413,7 @@ def train(cfg, run_dir: Path) -> dict:
         payload_weights(payload, actor, critic, loss, optimizers)
         progress.update(payload["progress"])
         if "rng" in payload:
-            torch.set_rng_state(payload["rng"])
+            restore_rng(payload["rng"])
         clean_run_dir(run_dir, progress["frames"])
         log.info("resuming from %s at %d frames", checkpoint_path, progress["frames"])
     started = time.perf_counter() - progress["wall_s"]  # wall time accumulates over resumes
@@ -399,7 +421,7 @@ def train(cfg, run_dir: Path) -> dict:
     def save(path: Path) -> None:
         progress["wall_s"] = time.perf_counter() - started
         save_checkpoint(path, env_config=env_config, agent=agent, config=full_config, actor=actor, critic=critic,
-                        loss=loss, optimizers=optimizers, progress=progress, rng=torch.get_rng_state())
+                        loss=loss, optimizers=optimizers, progress=progress, rng=rng_state())
 
     # a bad anneal_from_frames or precision fails here, not later
     anneal_learning_rates(cfg, optimizers, progress["frames"])
@@ -410,7 +432,7 @@ def train(cfg, run_dir: Path) -> dict:
     remaining = cfg.collector.total_frames - progress["frames"]
     if remaining > 0:
         progress.pop("final_validation", None)  # a finished run resumed with a larger budget: no longer final
-        if collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
+        if collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, shape_env, save, started,
                              remaining) == "stopped":
             log.warning("stopped by SIGTERM at %d frames, checkpoint.pt saved: resume with the same overrides "
                         "and hydra.run.dir=%s", progress["frames"], run_dir)
@@ -418,14 +440,14 @@ def train(cfg, run_dir: Path) -> dict:
     return finish(cfg, run_dir, actor, progress, save)
 
 
-def make_networks(cfg, probe, initialise: bool):
+def make_networks(cfg, shape_env, initialise: bool):
     """Actor, critic, loss, target updater of ``cfg`` on the device, and where the networks
     started: with ``initialise`` from ``cfg.init_from`` (``{"checkpoint", "frames"}``), loaded
     before the loss is built (SAC's target critics are copies of the critic made then), else None."""
-    actor, critic = make_agent(cfg, probe)
+    actor, critic = make_agent(cfg, shape_env)
     source = None
     if initialise:
-        source = init_weights(cfg.init_from, actor, critic, agent_config(cfg), run_config(cfg, probe))
+        source = init_weights(cfg.init_from, actor, critic, agent_config(cfg), run_config(cfg, shape_env))
         log.info("actor and critic initialised from %s (%s frames)", cfg.init_from, source["frames"])
     actor.to(cfg.device)
     critic.to(cfg.device)
@@ -493,14 +515,18 @@ def payload_weights(payload: dict, actor, critic, loss, optimizers) -> None:
         optimizer.load_state_dict(payload["optimizers"][name])
 
 
-def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, probe, save, started,
+def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, progress, shape_env, save, started,
                       remaining) -> str:
     """Collect and learn until ``remaining`` frames are collected ("done") or a SIGTERM asks
-    the loop to stop after its batch ("stopped"); checkpoints either way."""
+    the loop to stop after its batch ("stopped"); checkpoints either way. A run that fails
+    (an exception, Ctrl-C) keeps its last periodic checkpoint.pt: weights that may have just
+    diverged never replace it, and its progress counts only batches that were learned. The
+    failure keeps its traceback: it is raised as a RuntimeError naming the frames, not as
+    bad input."""
     from tqdm.auto import tqdm
 
-    learner = (SACLearner(cfg, loss, target_updater, optimizers, probe) if cfg.loss.name == "sac"
-               else PPOLearner(cfg, loss, optimizers, probe))
+    learner = (SACLearner(cfg, loss, target_updater, optimizers, shape_env) if cfg.loss.name == "sac"
+               else PPOLearner(cfg, loss, optimizers, shape_env))
     collector = make_collector(cfg, actor, env_seed=cfg.seed + progress["frames"], total_frames=remaining)
     loggers = make_logger(cfg, run_dir)
     every = cfg.validation.every_frames
@@ -563,10 +589,13 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
                     last_checkpoint = (progress["updates"], time.perf_counter())
                 if stop.is_set():
                     break
+        except (ValueError, FileNotFoundError, KeyError) as error:  # not bad input: the config was checked
+            raise RuntimeError(f"training failed after {progress['frames']} frames ({type(error).__name__}: "
+                               f"{error}); checkpoint.pt is the last periodic one") from error
         finally:
             bar.close()
             collector.shutdown()
-            save(run_dir / "checkpoint.pt")
+        save(run_dir / "checkpoint.pt")
     return "stopped" if stop.is_set() else "done"
 
 

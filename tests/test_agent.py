@@ -220,6 +220,7 @@ def test_noise_schedules_decay_and_ddim_subsequences(kind):
     cumulative = schedule.alphas_cumprod
     assert (cumulative[1:] < cumulative[:-1]).all() and cumulative[0] > 0.9 and cumulative[-1] < 0.05
     assert schedule.ddim_timesteps(5) == [99, 74, 50, 25, 0]
+    assert schedule.ddim_timesteps(1) == [99] and schedule.ddim_timesteps(2) == [99, 0]
     with pytest.raises(ValueError, match="noise schedule"):
         NoiseSchedule(10, "quadratic")
 
@@ -744,3 +745,49 @@ def test_an_agent_that_does_not_fit_its_env_is_refused_by_name_when_it_first_act
     ]:
         with pytest.raises(ValueError, match=message):
             check_agent_acts(make_actor(logits), env)
+
+
+def test_the_sac_temperature_stays_within_its_bounds_and_comes_back_from_one():
+    """Projected descent: a step past a bound is clamped to it, and a gap of the other sign moves it
+    back (a clamp inside the loss passed no gradient from a bound, so the temperature stuck there)."""
+    import math
+
+    from tensordict import TensorDict
+
+    from binpack.modules import CategoricalLogits, TwinQCritic, make_actor
+    from binpack.objectives import PackingSACLoss
+
+    torch.manual_seed(0)
+    shape = dict(container=(4, 4, 4), orientations=1, channels=(8,), embedding=16)
+    loss = PackingSACLoss(make_actor(CategoricalLogits(**shape)), TwinQCritic(**shape), min_alpha=1e-4, max_alpha=10.0)
+    states = {"height_map": torch.zeros(8, 4, 4, dtype=torch.long), "items": torch.ones(8, 1, 3, dtype=torch.long),
+              "action_mask": torch.ones(8, 16, dtype=torch.bool)}
+    batch = TensorDict({**states, "action": torch.zeros(8, dtype=torch.long),
+                        "next": {**states, "reward": torch.ones(8, 1), "terminated": torch.zeros(8, 1, dtype=torch.bool)}},
+                       batch_size=[8])
+    low = math.log(1e-4)
+    with torch.no_grad():
+        loss.log_alpha.fill_(low + 0.02)
+    optimizer = torch.optim.Adam([loss.log_alpha], lr=0.01)
+
+    def steps(count: int) -> None:
+        for _ in range(count):
+            optimizer.zero_grad()
+            loss(batch)["loss_alpha"].backward()
+            optimizer.step()
+
+    loss.target_entropy_ratio = 0.3  # a near-uniform policy is above its target entropy: the temperature falls
+    steps(6)
+    loss(batch)
+    assert float(loss.log_alpha) == pytest.approx(low) and float(loss.alpha) == pytest.approx(1e-4)
+    loss.target_entropy_ratio = 5.0  # now far below its target: it must rise again
+    steps(20)
+    assert float(loss.log_alpha) > low + 0.05
+
+
+@pytest.mark.parametrize("network", ["TwinQCritic", "ValueNetwork", "CategoricalLogits"])
+def test_every_network_refuses_an_unknown_action_mode_by_name(network):
+    import binpack.modules as modules
+
+    with pytest.raises(ValueError, match=r"unknown action_mode 'gird'; expected one of \('grid', 'candidates'\)"):
+        getattr(modules, network)(container=(4, 4, 4), orientations=1, action_mode="gird", channels=(8,), embedding=16)

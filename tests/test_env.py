@@ -241,3 +241,54 @@ def test_gymnasium_registration_passes_the_checker(kwargs):
         if terminated:
             break
     assert terminated and total == pytest.approx(info["utilization"], abs=1e-6)
+
+
+def test_the_feasibility_kernels_default_side_range_is_the_whole_container():
+    """A 15 x 2 x 1 box in a 20^3 container: footprints longer than 10 were clamped by a fixed
+    default, so the box rested below a column it covers and fitted past the wall."""
+    from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
+
+    height_map = torch.zeros(1, 20, 20, dtype=torch.long)
+    height_map[0, 12, 0] = 5
+    sizes = oriented_sizes(torch.tensor([[15, 2, 1]]), 1)
+    mask, z = FeasibilityKernel((20, 20, 20), 1, "none")(height_map, sizes)
+    assert int(z[0, 0, 0, 0]) == 5 and not mask[0, 0, 6:, :].any() and mask[0, 0, 5, 0]
+
+
+def test_envs_built_from_one_source_object_are_seeded_apart_and_set_seed_none_returns_to_the_first_seed():
+    from torchrl.envs import SerialEnv
+
+    from binpack.envs.items import RandomItems
+
+    source = RandomItems(seed=3)
+    batched = SerialEnv(2, lambda: PackingEnv(batch_size=3, items=source))
+    try:
+        batched.set_seed(11)
+        first = batched.reset()["item"]
+        assert not torch.equal(first[0], first[1])  # one shared source followed the last worker's seed
+    finally:
+        batched.close()
+    assert source.seed == 3  # the envs reseeded copies
+    env = PackingEnv(batch_size=3, items=source, seed=0)
+    start = env.reset()["item"].clone()
+    env.set_seed(5)
+    assert not torch.equal(env.reset()["item"], start)
+    env.set_seed(None)
+    assert torch.equal(env.reset()["item"], start)
+    assert torch.equal(PackingEnv(batch_size=3, items=RandomItems(seed=3)).reset()["item"], start)
+
+
+def test_a_state_of_another_support_rule_continues_under_this_envs_rule():
+    from binpack.envs.geometry import oriented_sizes
+
+    zhao = PackingEnv(batch_size=2, items="rs", support="zhao", orientations=2, seed=4)
+    td = zhao.reset()
+    for _ in range(6):
+        td = zhao.step(zhao.rand_action(td))["next"]
+    com = PackingEnv(batch_size=2, items="rs", support="com", orientations=2, seed=4)
+    obs = com.set_state(zhao.get_state())
+    rule, _ = com.kernel(obs["height_map"], oriented_sizes(obs["item"], 2))
+    live = ~obs["done"].squeeze(1)
+    assert live.any() and torch.equal(obs["action_mask"][live], rule.view(2, -1)[live])
+    same = PackingEnv(batch_size=2, items="rs", support="zhao", orientations=2, seed=4)
+    assert torch.equal(same.set_state(zhao.get_state())["action_mask"], td["action_mask"])

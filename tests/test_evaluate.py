@@ -310,3 +310,16 @@ def test_a_terminated_evaluation_leaves_neither_results_nor_its_scratch_folder(t
     assert not (tmp_path / "out").exists()
     assert not any(scratch.iterdir()), "the scratch run folder is removed"
 
+
+
+def test_a_checkpoint_policy_keeps_an_explicit_entry_of_a_nested_env_setting_and_adopts_the_rest():
+    from binpack.evaluate import trained_env
+
+    env = {"support": "zhao", "orientations": 2,
+           "support_params": {"zhao_thresholds": [0.9, 0.8, 0.4], "com_min_fraction": 0.5}}
+    checkpoint = str(ROOT / "checkpoints/paper-rs.pt")
+    got = trained_env(env, checkpoint, explicit={"support_params.com_min_fraction"})
+    assert got["support_params"] == {"zhao_thresholds": [0.95, 0.85, 0.5], "com_min_fraction": 0.5}
+    assert (got["support"], got["orientations"]) == ("com", 6)
+    assert trained_env(env, checkpoint, explicit={"support_params"})["support_params"] == env["support_params"]
+    assert trained_env(env, checkpoint)["support_params"]["com_min_fraction"] == 0.0

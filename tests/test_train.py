@@ -175,6 +175,36 @@ def test_a_killed_run_has_a_recent_checkpoint_and_resumes_deterministically(tmp_
     assert all(torch.equal(copies[0][key], copies[1][key]) for key in copies[0])
 
 
+def test_a_run_that_fails_keeps_its_last_periodic_checkpoint_and_shows_the_failure(tmp_path, monkeypatch):
+    """Weights that go bad just before an error never replace the last good checkpoint.pt, whose
+    progress counts only learned batches; the error is a RuntimeError naming the frames, not bad input."""
+    from hydra import compose, initialize_config_dir
+
+    import binpack.train as train_module
+
+    with initialize_config_dir(config_dir=str(ROOT / "conf"), version_base=None):
+        cfg = compose("train", overrides=[*TINY, *ZHAO, "agent=categorical", "collector.total_frames=640",
+                                          "validation.every_frames=100000", "checkpoint.every_updates=1"])
+    learn, calls, saved = train_module.SACLearner.learn, [], {}
+
+    def failing_learn(self, batch, progress):
+        calls.append(progress["frames"])
+        out = learn(self, batch, progress)
+        if len(calls) == 6:
+            saved.update(load_checkpoint(tmp_path / "checkpoint.pt")["progress"])
+            with torch.no_grad():
+                for parameter in self.loss.actor.parameters():
+                    parameter.fill_(float("nan"))
+            raise ValueError("an update went wrong")
+        return out
+
+    monkeypatch.setattr(train_module.SACLearner, "learn", failing_learn)
+    with pytest.raises(RuntimeError, match=r"training failed after 384 frames \(ValueError: an update went wrong\)"):
+        train_module.train(cfg, tmp_path)
+    kept = load_checkpoint(tmp_path / "checkpoint.pt")  # its weights are finite, or it would not load
+    assert kept["progress"]["frames"] == saved["frames"] == calls[4] == 320
+
+
 def wait_for_a_logged_batch(log: Path, process: subprocess.Popen, timeout: float = 120) -> None:
     deadline = time.monotonic() + timeout
     while not (log.exists() and re.search(r"frames \d+  updates", log.read_text())):
@@ -324,6 +354,22 @@ def test_a_run_on_a_sequence_file_warns_that_validation_is_not_held_out_and_a_sh
     assert "validation plays the file's first 4 sequences, which training plays too" in caplog.text
 
 
+def test_validation_items_longer_than_the_training_items_are_refused_before_training(tmp_path):
+    """The networks are built for the training items' longest side (their features clamp to it)."""
+    from binpack.envs.sequences import save_sequences
+    from binpack.train import train as run_training
+
+    sequences, longer = tmp_path / "train.json", tmp_path / "validation.json"
+    save_sequences(sequences, [[[2, 2, 2], [3, 3, 3]]] * 6)
+    save_sequences(longer, [[[2, 2, 2], [5, 2, 2]]] * 4)
+    cfg = tiny_config("agent=categorical", f"env.items={sequences}", f"validation.items={longer}",
+                      "collector.total_frames=64", "final_evaluation.num_sequences=0")
+    with pytest.raises(ValueError, match=re.escape("validation.items holds items with sides up to 5, longer than "
+                                                   "the training items' 3")):
+        run_training(cfg, tmp_path / "run")
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+
+
 def test_a_final_evaluation_without_a_test_file_is_refused_before_training(tmp_path):
     from binpack.train import train as run_training
 
@@ -436,6 +482,18 @@ def test_a_search_teacher_labels_states_and_trains_the_actor_towards_them(tmp_pa
     assert result.returncode == 0, result.stderr[-3000:]
     rows = (run / "logs" / "csv" / "scalars" / "loss_teacher.csv").read_text().split()
     assert rows and all(float(row.split(",")[1]) > 0 for row in rows)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device (the device machine has one)")
+@pytest.mark.parametrize("loss", ["sac", "ppo"])
+def test_a_run_on_the_gpu_trains_validates_and_labels_with_the_search_teacher(tmp_path, loss):
+    run = tmp_path / "run"
+    result = train(run, "env=rs", "env.action_mode=candidates", "env.num_candidates=16", "agent=categorical",
+                   "agent.planes=[]", f"loss={loss}", "device=cuda", "collector.total_frames=256",
+                   "loss.teacher_weight=1.0", "loss.teacher.start_frames=64", "loss.teacher.fraction=0.5")
+    assert result.returncode == 0, result.stderr[-3000:]
+    progress = json.loads((run / "progress.json").read_text())
+    assert progress["frames"] >= 256 and progress["best_validation"] > 0
 
 
 @pytest.mark.slow

@@ -112,7 +112,7 @@ class FeasibilityKernel:
     ``kernel(height_map, sizes, weight=None, weight_map=None) -> (mask, z)`` with
     ``height_map`` (N, L, W), ``sizes`` (N, O, 3) oriented sizes, ``mask`` (N, O, L, W) bool
     and ``z`` (N, O, L, W) the resting height of each placement. ``side_range`` bounds every
-    item side the kernel will see.
+    item side the kernel will see (default: 1 to the container's longest side).
     """
 
     def __init__(
@@ -121,7 +121,7 @@ class FeasibilityKernel:
         orientations: int,
         support: str,
         support_params: SupportParams | dict | None = None,
-        side_range: tuple[int, int] = (1, 10),
+        side_range: tuple[int, int] | None = None,
         load_order: bool = False,
         chunk_size: int = 512,
     ) -> None:
@@ -134,7 +134,7 @@ class FeasibilityKernel:
         self.support = support
         self.params = SupportParams.build(support_params)
         self.load_order = load_order
-        smin, smax = (int(v) for v in side_range)
+        smin, smax = (int(v) for v in (side_range or (1, max(self.L, self.W, self.H))))
         self.a_sizes = range(min(smin, self.L), min(smax, self.L) + 1)
         self.b_sizes = range(min(smin, self.W), min(smax, self.W) + 1)
         self.height_dtype = _smallest_dtype(self.H + 1)

@@ -24,6 +24,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import itertools
 from collections import OrderedDict
 from dataclasses import dataclass
@@ -55,7 +56,9 @@ class ItemBatch:
 
 
 class ItemSource:
-    """Base class: subclasses define ``max_length``, ``side_range`` and ``_sequence(i)``."""
+    """Base class: subclasses define ``max_length``, ``side_range`` and ``_sequence(i)``, a pure
+    function of (the source's settings, ``seed``, i). An env works on its own :meth:`copy` of a
+    source passed to it, so envs built from one source object are seeded apart."""
 
     max_length: int
     side_range: tuple[int, int]
@@ -72,6 +75,13 @@ class ItemSource:
     def reseed(self, seed: int) -> None:
         self.seed = int(seed)
         self._cache.clear()
+
+    def copy(self) -> "ItemSource":
+        """The same source with a seed and cache of its own (its settings shared: sequences are
+        pure functions of them)."""
+        other = copy.copy(self)
+        other._cache = OrderedDict()
+        return other
 
     @property
     def weighted(self) -> bool:
@@ -296,10 +306,11 @@ def make_item_source(
     """Build a source from ``"rs"``, ``"cut1"``, ``"cut2"``, a file path or a list of sequences.
 
     ``options`` go to the source: ``sides``, ``size_types``, ``sequence_length`` for RS;
-    ``min_side``, ``max_side`` for CUT.
+    ``min_side``, ``max_side`` for CUT. A source given is copied (:meth:`ItemSource.copy`), its
+    seed kept.
     """
     if isinstance(items, ItemSource):
-        return items
+        return items.copy()
     if isinstance(items, str) and items in DATASETS:
         unknown = sorted(set(options) - set(ITEM_OPTIONS[items]))
         if unknown:

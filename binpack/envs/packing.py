@@ -19,7 +19,8 @@ Actions: ``grid`` mode A = O * L * W, a = o * L * W + x * W + y; ``candidates`` 
 Reward: ``reward_scale`` * placed volume / container volume; an infeasible action gives 0 and
 ends that episode with its state untouched. An episode ends when the sequence runs out or the
 current item fits nowhere; the mask row of an ended episode is all True (never all False).
-Stepping an ended episode without a reset is a no-op.
+Stepping an ended episode without a reset leaves its state as it is (its ``placement`` reads -1:
+nothing was placed).
 
 Sequences: env slots take global sequence indices 0, 1, 2, ... in the order they are reset
 (``set_seed`` restarts the count), and sequence ``i`` of a source is always the same, whatever
@@ -60,6 +61,20 @@ from binpack.envs.items import ItemSource, SequenceSet, make_item_source
 ACTION_MODES = ("grid", "candidates")
 
 
+def num_actions(container: Sequence[int], orientations: int, action_mode: str, num_candidates: int | None) -> int:
+    """The size of the action space: O * L * W grid actions, or K candidates (refuses an
+    unknown ``action_mode``).
+
+    Example:
+        >>> num_actions((10, 10, 10), 6, "grid", 64), num_actions((10, 10, 10), 6, "candidates", 64)
+        (600, 64)
+    """
+    if action_mode not in ACTION_MODES:
+        raise ValueError(f"unknown action_mode {action_mode!r}; expected one of {ACTION_MODES}")
+    L, W, _ = container
+    return orientations * L * W if action_mode == "grid" else num_candidates
+
+
 class PackingEnv(EnvBase):
     """Batched online 3D bin packing; see the module docstring for keys and semantics.
 
@@ -80,7 +95,8 @@ class PackingEnv(EnvBase):
         reward_scale: multiplies the placed-volume fraction (a finite number > 0).
         item_options: options of the item source (``sides``, ``size_types``,
             ``sequence_length`` for RS; ``min_side``, ``max_side`` for CUT).
-        seed: seed of generated item sources (and of the first ``set_seed``).
+        seed: seed of generated item sources (a source given keeps its own); ``set_seed(None)``
+            returns to it.
         device: torch device of every tensor.
     """
 
@@ -160,10 +176,10 @@ class PackingEnv(EnvBase):
             container, orientations, support, self.support_params, self.source.side_range, load_order
         )
         L, W, H = container
-        self.num_actions = orientations * L * W if action_mode == "grid" else num_candidates
+        self.num_actions = num_actions(container, orientations, action_mode, num_candidates)
         self._volume = float(L * W * H)
         self._next_sequence = 0
-        self._seed = seed
+        self._seed = self.source.seed
         self._make_specs()
         self._state = self._empty_state(self.batch_size[0])
         self._state["done"].fill_(True)
@@ -288,7 +304,9 @@ class PackingEnv(EnvBase):
 
     def set_state(self, state: TensorDictBase) -> TensorDictBase:
         """Continue every slot from ``state`` (rows of :meth:`get_state` of an env of the same
-        settings, one per slot of this env); returns the observation, as ``reset`` does.
+        shapes, one per slot of this env); returns the observation, as ``reset`` does. The live
+        slots' masks and candidates are recomputed under this env's rules (the same, for a state
+        of this env's settings; a state of another support rule continues under this one's).
 
         Example:
             >>> env = PackingEnv(batch_size=2, items="rs", action_mode="candidates", num_candidates=8)
@@ -308,12 +326,14 @@ class PackingEnv(EnvBase):
                 raise ValueError(f"state[{key!r}] is {state[key].dtype} {tuple(state[key].shape)}, "
                                  f"this env's {value.dtype} {tuple(value.shape)} (an env of other settings?)")
         self._state = state.to(self.device).clone()
+        live = (~self._state["done"]).nonzero().squeeze(1)
+        if len(live):
+            self._update_actions(None if len(live) == len(self._state) else live)
         return self._with_done(self._observation())
 
     # ------------------------------------------------------------------ core
     def _set_seed(self, seed: int | None) -> None:
-        self._seed = 0 if seed is None else int(seed)
-        self.source.reseed(self._seed)
+        self.source.reseed(self._seed if seed is None else int(seed))
         self._next_sequence = 0
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -29,6 +29,7 @@ from binpack.batched import EnvShape, PackingModule
 from binpack.checks import require_int
 from binpack.envs import PackingEnv
 from binpack.envs.geometry import FeasibilityKernel, oriented_sizes
+from binpack.envs.packing import num_actions
 
 
 @dataclass
@@ -107,8 +108,7 @@ class Heuristic(PackingModule):
         self.container = tuple(int(v) for v in container)
         self.orientations = orientations
         self.action_mode = action_mode
-        L, W, _ = self.container
-        actions = orientations * L * W if action_mode == "grid" else num_candidates
+        actions = num_actions(self.container, orientations, action_mode, num_candidates)
         self.env_shape = EnvShape(self.container, orientations, action_mode, actions, lookahead=None)
         self.in_keys = ["height_map", "item", "action_mask"] + (["candidates"] if action_mode == "candidates" else [])
         self.out_keys = ["action"]

@@ -31,6 +31,7 @@ from tensordict import TensorDictBase
 from torch import nn
 
 from binpack.batched import EnvShape, PackingModule
+from binpack.envs.packing import num_actions
 from binpack.modules.encoder import (
     Observation,
     StateEncoder,
@@ -39,7 +40,7 @@ from binpack.modules.encoder import (
     observation_in_keys,
     prepare_observation,
 )
-from binpack.modules.policy import make_planes, num_actions
+from binpack.modules.policy import make_planes
 from binpack.modules.precision import OutputConv2d, OutputLinear
 
 

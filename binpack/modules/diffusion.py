@@ -6,7 +6,8 @@ times ``logit_scale`` are the logits (``logits`` key) of the masked categorical 
 :func:`~binpack.modules.policy.make_actor` puts on top (a large finite negative on infeasible
 actions, never ``-inf``). ``RANDOM`` exploration samples the chain's noise (and the actor
 samples the action); otherwise the noise-free chain runs from ``x_T = 0`` and the actor takes
-the argmax, so evaluation is reproducible and independent of the batch. Samplers: DDPM over
+the argmax, so evaluation is reproducible and independent of the batch (best-of-n excepted:
+its chains always draw noise). Samplers: DDPM over
 all ``T`` steps (the paper's) and DDIM over a sub-sequence of ``sample_steps``; linear or
 cosine schedules; optional critic guidance (the paper's eq. 6: the reverse mean is shifted by
 ``guidance_scale * sigma_t^2 * grad_x log p(y=1 | x_t)``, with the log-likelihood of
@@ -90,8 +91,11 @@ class NoiseSchedule(nn.Module):
             self.register_buffer(name, value.float(), persistent=False)
 
     def ddim_timesteps(self, count: int) -> list[int]:
-        """``count`` evenly spaced step indices in [0, T), descending (the DDIM sub-sequence)."""
+        """``count`` evenly spaced step indices in [0, T), descending from T - 1 (the DDIM
+        sub-sequence; one step is T - 1 alone: the chain starts from noise whatever its length)."""
         count = max(1, min(count, self.steps))
+        if count == 1:
+            return [self.steps - 1]
         return sorted({round(i * (self.steps - 1) / max(count - 1, 1)) for i in range(count)}, reverse=True)
 
     def add_noise(self, x0: torch.Tensor, t: torch.Tensor, noise: torch.Tensor) -> torch.Tensor:

@@ -42,6 +42,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import MaskedCategorical, ProbabilisticActor
 
 from binpack.batched import EnvShape, PackingModule
+from binpack.envs.packing import num_actions
 from binpack.modules.encoder import observation_in_keys, prepare_observation
 from binpack.modules.features import CANDIDATE_FEATURES, PlacementPlanes
 from binpack.modules.precision import OutputLinear
@@ -59,11 +60,6 @@ def masked_logits(logits: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 def is_random() -> bool:
     """True when actions are sampled (``ExplorationType.RANDOM``, as in TorchRL collectors)."""
     return exploration_type() == ExplorationType.RANDOM
-
-
-def num_actions(container: Sequence[int], orientations: int, action_mode: str, num_candidates: int) -> int:
-    L, W, _ = container
-    return orientations * L * W if action_mode == "grid" else num_candidates
 
 
 def make_planes(container, orientations: int, action_mode: str, names, side_range=None) -> PlacementPlanes | None:
@@ -95,8 +91,7 @@ class LogitsModule(PackingModule):
         prior_scale: float = 0.0,
     ) -> None:
         super().__init__()
-        if action_mode not in ("grid", "candidates"):
-            raise ValueError(f"unknown action_mode {action_mode!r}; expected 'grid' or 'candidates'")
+        self.num_actions = num_actions(container, orientations, action_mode, num_candidates)
         if mask_mode not in MASK_MODES:
             raise ValueError(f"unknown mask_mode {mask_mode!r}; expected one of {MASK_MODES}")
         if mask_mode == "predicted" and mask_predictor is None:
@@ -106,7 +101,6 @@ class LogitsModule(PackingModule):
         self.container = tuple(int(v) for v in container)
         self.orientations = orientations
         self.action_mode = action_mode
-        self.num_actions = num_actions(container, orientations, action_mode, num_candidates)
         self.env_shape = EnvShape(self.container, orientations, action_mode, self.num_actions, lookahead)
         self.planes = make_planes(container, orientations, action_mode, planes, side_range)
         self.max_side = int(side_range[1]) if side_range is not None else None

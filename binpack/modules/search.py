@@ -2,8 +2,9 @@
 
 :class:`CriticLookahead` wraps a trained actor and its critic. For each state the actor's
 ``top_k`` candidates are expanded exactly: the afterstate height map (the env's own update),
-then for each of ``samples`` probe items (a fixed, seeded draw from the item distribution: the
-search is online, it never sees the real next item) the env's candidate set for that item (its
+then for each of ``samples`` probe items (a fixed, seeded draw of distinct item types the
+source emits, without replacement and unweighted by frequency: the search is online, it never
+sees the real next item) the env's candidate set for that item (its
 first ``next_candidates`` in the env's ranking; all K for V) is built with the env's kernels
 and valued by the critic: ``max_a' min(Q1, Q2)(s', a')`` for a twin Q critic (SAC), ``V(s')`` for a
 state-value critic (PPO's :class:`~binpack.modules.ValueNetwork`); 0 where the item fits
@@ -17,7 +18,8 @@ larger values trust the actor more, and as it grows the search reduces to the ac
 choice). With ``afterstate`` (an :class:`~binpack.modules.afterstate.AfterstateValue` fitted to
 the critic) the mean over probes is replaced by that network's value of the afterstate map: no
 probe states are built. Candidates mode only; deterministic (the same decision for a state
-whatever the batch).
+whatever the batch) wherever its actor is (a best-of-n diffusion actor is not). The probe states
+are built with the env's support rule but not its ``load_order`` (probe items carry no weight).
 
 Example:
     >>> import torch

@@ -140,6 +140,8 @@ class PackingSACLoss(LossModule):
                     states.set("candidate_features", candidate_placement_features(
                         states["height_map"], states["candidates"], self.actor.container, self.actor.max_side))
         mask = observation["action_mask"]
+        with torch.no_grad():  # projected descent: a clamp in the loss would pass no gradient back from a bound
+            self.log_alpha.clamp_(*self.log_alpha_bounds)
         alpha = self.alpha
 
         with torch.no_grad():
@@ -171,9 +173,8 @@ class PackingSACLoss(LossModule):
         feasible = mask.sum(-1)
         informative = feasible > 1
         target_entropy = self.target_entropy_ratio * feasible.clamp(min=1).float().log()
-        log_alpha = self.log_alpha.clamp(*self.log_alpha_bounds)
         gap = torch.where(informative, target_entropy - entropy, 0.0).detach()
-        loss_alpha = -(log_alpha * gap).sum() / informative.sum().clamp(min=1)
+        loss_alpha = -(self.log_alpha * gap).sum() / informative.sum().clamp(min=1)
 
         out = {
             "loss_qvalue": loss_qvalue,

@@ -7,9 +7,9 @@ critic_hidden: 128
 shared_critic_encoder: false  # one encoder for both Q heads (about half the critic's cost)
 planes: [mask]              # grid mode: per-orientation placement planes for the encoders (mask, height,
                             # contact, waste); candidates carry their own features: set []
-prior_scale: 0.0            # candidates mode: + prior_scale * contact fraction (best fit's score) on the logits
+prior_scale: 0.0            # candidates mode: + prior_scale * contact area over the box surface (best fit's score) on the logits
 mask_predictor: true        # the paper's feasibility-mask MLP (BCE against the true mask)
-mask_mode: "true"           # true | predicted | both
+mask_mode: "true"           # true | predicted (the mask predictor's own mask, for deployment without the env's)
 options: {}                 # an agent of one's own (name: module:Class, a LogitsModule): its keyword
                             # arguments (+agent.options.width=64); refused for the built-in agents
 diffusion:
