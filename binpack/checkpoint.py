@@ -5,7 +5,8 @@ A checkpoint is a ``torch.save`` dict of plain data (loaded with ``weights_only=
 ``agent`` (the agent config, its critic kind included), ``config`` (the whole resolved training
 config), ``actor`` (the logits module's) and ``critic`` state dicts, and for resuming ``loss``
 (target critics, temperature), ``optimizers``, ``progress`` (frames, updates, best
-validation, wall time) and ``rng`` (torch's RNG states: ``cpu``, and ``cuda`` once a GPU is in use), and optionally ``afterstate`` (a fitted
+validation, wall time) and ``rng`` (torch's RNG states: ``cpu``, and ``cuda`` once a GPU is in
+use), and optionally ``afterstate`` (a fitted
 :class:`~binpack.modules.afterstate.AfterstateValue` for the search: ``config``, ``weights``,
 ``fit``; or an ensemble's ``members``, each ``config`` and ``weights``, and ``fit``;
 :func:`with_afterstate`). :func:`export` drops the resume-only parts for shipping.
@@ -157,8 +158,11 @@ def policy_from_checkpoint(path, env, search: dict | None = None, **overrides):
     (:class:`~binpack.modules.search.CriticLookahead`, with the reward scale and discount the
     critic was trained with)."""
     if search is not None:
-        if not isinstance(search, dict) or set(search) - set(SEARCH_OPTIONS):
+        if not isinstance(search, dict):
             raise CheckpointError(f"search options must be a mapping of {list(SEARCH_OPTIONS)}, got {search!r}")
+        unknown = sorted(set(search) - set(SEARCH_OPTIONS))
+        if unknown:
+            raise CheckpointError(f"unknown search options {unknown}; expected some of {list(SEARCH_OPTIONS)}")
     payload, actor, critic = _trained_agent(path, env, overrides)
     if search is not None:
         trained = payload.get("config", {})
@@ -220,7 +224,7 @@ def afterstate_from_payload(payload: dict, path="checkpoint"):
     members = entry.get("members", [entry]) if isinstance(entry, dict) else None
     if not members or not all(isinstance(m, dict) and isinstance(m.get("weights"), dict) for m in members):
         raise CheckpointError(f"{path}: the checkpoint has no afterstate value network (search option afterstate); "
-                              "fit one with experiments/afterstate_fit.py")
+                              "fit one with experiments/afterstate_fit.py (in the binpack repository)")
     modules = []
     for member in members:
         _check_finite(member["weights"], "its afterstate value network's", path)

@@ -30,6 +30,7 @@ from binpack.evaluate import (
     _check_overrides,
     check_added_keys,
     check_eval_counts,
+    compose_without_additions,
     evaluate,
     exit_on_bad_input,
     played_env_config,
@@ -41,7 +42,7 @@ from binpack.evaluate import (
     write_evaluation,
 )
 from binpack.heuristics import heuristic_class, is_heuristic_spec
-from binpack.io import write_atomic
+from binpack.io import check_output_folder, write_atomic
 from binpack.published import TABLE_III, ZHAO_2021
 
 NAMES = {"rs": "RS", "cut1": "CUT-1", "cut2": "CUT-2"}  # the benchmark's names; other presets keep theirs
@@ -193,19 +194,25 @@ def main() -> None:
     from omegaconf import DictConfig, OmegaConf
 
     with exit_on_bad_input("binpack.compare"):
-        _check_overrides(sys.argv[1:], "compare")
+        composed = _check_overrides(sys.argv[1:], "compare")
+        if composed is not None:  # before Hydra makes runs_dir, its run folder
+            check_output_folder(composed.runs_dir, "runs_dir")
+            check_output_folder(composed.out, "out")
 
     @hydra.main(config_path=str(CONFIG_DIR), config_name="compare", version_base="1.3")
     def app(cfg: DictConfig) -> None:
         work_in_launch_dir()
         with exit_on_bad_input("binpack.compare"):
-            check_added_keys(cfg, list(HydraConfig.get().overrides.task), open_mappings=OPEN_MAPPINGS["compare"])
+            overrides = list(HydraConfig.get().overrides.task)  # a multirun's jobs too
+            check_added_keys(cfg, overrides, compose_without_additions("compare", overrides),
+                             open_mappings=OPEN_MAPPINGS["compare"], groups=False)
             if cfg.setting not in cfg.settings:
                 raise ValueError(f"unknown setting {cfg.setting!r}; expected one of {sorted(cfg.settings)}")
             setting = OmegaConf.to_container(cfg.settings[cfg.setting], resolve=True)
             for name in ("policies", "datasets"):
                 if isinstance(cfg[name], str):
                     raise ValueError(f"{name} must be a list, e.g. {name}=[{cfg[name]}]")
+            check_output_folder(cfg.out, "out")  # before the evaluations, not after them
             rows = run_comparison(
                 list(cfg.policies), list(cfg.datasets), setting,
                 OmegaConf.to_container(cfg.eval, resolve=True), Path(cfg.runs_dir),

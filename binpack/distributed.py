@@ -43,6 +43,10 @@ from torchrl.collectors.distributed import RayCollector  # imports without Ray (
 COLLECTOR_KWARGS = ("auto_register_policy_transforms", "exploration_type")
 
 
+RAY_MISSING = ("collector.backend=ray needs Ray: install the 'distributed' extra (pip install 'binpack[distributed]'; "
+               "from a checkout: pip install -e '.[distributed]')")
+
+
 def ray_init_config(cfg) -> dict[str, Any]:
     """``ray.init`` keyword arguments from ``cfg.collector`` (see the module docstring)."""
     collector = cfg.collector
@@ -116,8 +120,7 @@ def make_ray_collector(cfg, policy, env_factories, *, frames_per_batch: int, tot
     try:
         import ray  # noqa: F401
     except ImportError as error:
-        raise ImportError(
-            "collector.backend=ray needs Ray: pip install -e '.[distributed]' (or 'ray>=2.9,<3')") from error
+        raise ImportError(RAY_MISSING) from error
     from torchrl.collectors import Collector
 
     unknown = set(collector_kwargs) - set(COLLECTOR_KWARGS)

@@ -46,7 +46,7 @@ from binpack.config import TRAINED_KEYS, env_kwargs, plain
 from binpack.envs import PackingEnv
 from binpack.checks import require_int
 from binpack.heuristics import HEURISTICS, is_heuristic_spec, make_heuristic
-from binpack.io import write_atomic
+from binpack.io import check_output_folder, write_atomic
 from binpack.rollout import EpisodeRecord, decision_latency, run_episodes, summarize
 
 log = logging.getLogger(__name__)  # under Hydra: the console and the run folder's evaluate.log
@@ -140,10 +140,13 @@ def physics_options(physics: bool | dict | None) -> dict | None:
 
 def markdown_table(summary: dict) -> str:
     env = summary.get("env", {})
+    setting = f"{env.get('orientations')} orientation(s), {env.get('support')} support, {env.get('action_mode')}"
+    setting += f", {env['weights']} weights" if env.get("weights") else ""
+    setting += ", load order" if env.get("load_order") else ""
     rows = [
         ("policy", summary["policy"]),
         ("data", summary.get("data", "")),
-        ("setting", f"{env.get('orientations')} orientation(s), {env.get('support')} support, {env.get('action_mode')}"),
+        ("setting", setting),
         ("sequences", summary["num_sequences"]),
         ("utilisation", f"{100 * summary['utilization_mean']:.1f}% ± {100 * summary['utilization_std']:.1f}"),
         ("#items", f"{summary['items_mean']:.2f}"),
@@ -305,6 +308,10 @@ def _evaluate(policy_spec, env_config, data_path, num_sequences, batch_size, lat
     digest = policy_sha256(policy_spec)  # of the file about to be loaded
     start = time.perf_counter()
     env = PackingEnv(batch_size=min(batch_size, num_sequences), items=str(data), **env_config)
+    available = env.source.num_sequences
+    if available is not None and available < num_sequences:
+        raise ValueError(f"{data} holds {available} sequences, fewer than the {num_sequences} asked for "
+                         f"(eval.num_sequences)")
     policy = load_policy(policy_spec, env, policy_options)
     records, episodes_wall = run_episodes(policy, env, num_sequences, progress=progress)
 
@@ -386,8 +393,9 @@ def physics_config(module, fields):
 
 
 def policy_name(spec: str) -> str:
-    """A folder-safe name for a policy spec (a checkpoint path becomes its file stem)."""
-    return Path(spec).stem if spec.endswith(".pt") or "/" in spec else spec
+    """A folder-safe name for a policy spec: a checkpoint path becomes its file stem, the colon of
+    an import path a dash (``myrules:LowestFirst`` -> ``myrules-LowestFirst``)."""
+    return Path(spec).stem if spec.endswith(".pt") or "/" in spec else spec.replace(":", "-")
 
 
 def register_resolvers() -> None:
@@ -415,13 +423,15 @@ def _hydra_main() -> None:
         run["hydra"] = HydraConfig.get()
         with exit_on_bad_input("binpack.evaluate"):
             data_path = cfg.data.path if cfg.data.path is not None else test_file(cfg.env, instead="data.path")
-            check_added_keys(cfg, list(HydraConfig.get().overrides.task))  # a multirun's jobs too
+            overrides = list(HydraConfig.get().overrides.task)  # a multirun's jobs too
+            check_added_keys(cfg, overrides, compose_without_additions("evaluate", overrides), groups=False)
             generator_options = sorted(k for k in explicit if k.split(".")[0] == "item_options")
             if generator_options:
                 raise ValueError(f"env.{generator_options[0]} shapes generated items; it does not apply to the "
                                  f"sequence file {data_path} (evaluation plays a file as it is written)")
             if not isinstance(cfg.eval.out, str) or (Path(cfg.eval.out).exists() and not Path(cfg.eval.out).is_dir()):
                 raise ValueError(f"eval.out must name a folder, got {cfg.eval.out!r}")
+            check_output_folder(cfg.eval.out, "eval.out")  # before the evaluation, not after it
             check_eval_counts(cfg.eval)
             env_config = env_kwargs(cfg.env)
             adopted = trained_env(env_config, str(cfg.policy), explicit)
@@ -499,9 +509,11 @@ def _check_overrides(args: list[str], config_name: str):
             OmegaConf.to_container(cfg, resolve=True)
             forced = [arg for arg in args if arg.startswith("++")]
             # ++key=value adds the key where the config has none: checked then like +key=value
-            base = compose(config_name, overrides=[arg for arg in args if arg not in forced]) if forced else None
-        adding = [arg for arg in forced if OmegaConf.select(base, _override_key(arg)) is None]
-        check_added_keys(cfg, list(args), open_mappings=OPEN_MAPPINGS.get(config_name, ()), adding=adding)
+            unforced = compose(config_name, overrides=[arg for arg in args if arg not in forced]) if forced else None
+            adding = [arg for arg in forced if OmegaConf.select(unforced, _override_key(arg)) is None]
+            base = compose_without_additions(config_name, list(args), adding=adding)
+        check_added_keys(cfg, list(args), base, open_mappings=OPEN_MAPPINGS.get(config_name, ()), adding=adding,
+                         groups=config_name == "train")
         return cfg
     except (HydraException, OmegaConfBaseException) as error:
         lines = []
@@ -522,48 +534,78 @@ def _override_key(override: str) -> str:
     return override.lstrip("+~").split("=", 1)[0].split("@", 1)[0]
 
 
-def check_added_keys(cfg, overrides: list[str], config_dir: Path = CONFIG_DIR, open_mappings=(), adding=()) -> None:
-    """Refuse a key added with ``+key=value`` unless it goes into a free-form options mapping
-    (one that is empty without the command line's additions, such as ``policy_options`` or
-    ``env.item_options``, whose consumers check each option by name, or one of ``open_mappings``).
-    Elsewhere an added key is read by no one, so ``+env.orientation=1`` (a typo of
-    ``env.orientations``) would quietly change nothing. ``adding``: the ``++key=value``
-    overrides whose key the config lacks (they add it, and are checked alike; other ``++``
-    overrides set an existing key). Config groups (``+experiment=scale``) and ``hydra.*``
-    keys are left alone.
+def _is_group(key: str, config_dir: Path) -> bool:
+    return key.split(".")[0].split("/")[0] == "hydra" or (Path(config_dir) / key.replace(".", "/")).is_dir()
+
+
+def added_keys(overrides: list[str], config_dir: Path = CONFIG_DIR, adding=()) -> dict[str, str]:
+    """``{key: override}`` of the overrides that add a config key: ``+key=value`` (not a config
+    group, ``+experiment=scale``, nor ``hydra.*``) and the ``++key=value`` among ``adding``."""
+    added = {}
+    for override in overrides:
+        if not override.startswith("+") or "=" not in override or (override.startswith("++") and override not in adding):
+            continue
+        key = _override_key(override)
+        if not _is_group(key, config_dir):
+            added[key] = override
+    return added
+
+
+def compose_without_additions(config_name: str, overrides: list[str], config_dir: Path = CONFIG_DIR, adding=()):
+    """The config ``config_name`` composed from ``overrides`` less those that add a key
+    (:func:`added_keys`): what :func:`check_added_keys` compares the additions with. Inside a
+    Hydra app it composes with the app's own search path (``--config-dir`` included)."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    additions = set(added_keys(overrides, config_dir, adding).values())
+    kept = [override for override in overrides if override not in additions]
+    if GlobalHydra.instance().is_initialized():
+        return compose(config_name, overrides=kept)
+    with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
+        return compose(config_name, overrides=kept)
+
+
+def check_added_keys(cfg, overrides: list[str], base, config_dir: Path = CONFIG_DIR, open_mappings=(), adding=(),
+                     groups: bool = True) -> None:
+    """Refuse a key added with ``+key=value`` unless it goes into a free-form options mapping:
+    one that ``base`` (the config without the additions, :func:`compose_without_additions`) has
+    and leaves empty, such as ``policy_options`` or ``env.item_options``, whose consumers check
+    each option by name, or one of ``open_mappings``. Elsewhere an added key is read by no one,
+    so ``+env.orientation=1`` (a typo of ``env.orientations``) or ``+env.support_param.x=1`` (of
+    ``support_params``) would quietly change nothing. ``adding``: the ``++key=value`` overrides
+    whose key the config lacks (they add it, and are checked alike; other ``++`` overrides set an
+    existing key). ``hydra.*`` keys are left alone, and so are added config groups
+    (``+experiment=scale``) where ``groups``; elsewhere those are refused too.
 
     >>> from omegaconf import OmegaConf
+    >>> base = OmegaConf.create({"env": {"orientations": 6}, "policy_options": {}})
     >>> cfg = OmegaConf.create({"env": {"orientations": 6, "orientation": 1}, "policy_options": {"search": 1}})
-    >>> check_added_keys(cfg, ["+policy_options.search=1"])
-    >>> check_added_keys(cfg, ["+env.orientation=1"])
+    >>> check_added_keys(cfg, ["+policy_options.search=1"], base)
+    >>> check_added_keys(cfg, ["+env.orientation=1"], base)
     Traceback (most recent call last):
     ...
     ValueError: +env.orientation=1: the config has no key 'env.orientation' (env takes no new keys; a typo?)
     """
     from omegaconf import OmegaConf
 
-    added = {}
-    for override in overrides:
-        if not override.startswith("+") or "=" not in override or (override.startswith("++") and override not in adding):
-            continue
-        key = _override_key(override)
-        if key.split(".")[0].split("/")[0] == "hydra" or (Path(config_dir) / key.replace(".", "/")).is_dir():
-            continue
-        added[key] = override
+    if not groups:
+        for override in overrides:
+            key = _override_key(override)
+            adds_group = override.startswith("+") and "=" in override and _is_group(key, config_dir)
+            if adds_group and key.split("/")[0] != "hydra":
+                raise ValueError(f"{override} adds the config group {key}, whose settings this command does not "
+                                 f"read (it takes no added group)")
 
-    def empty_without_additions(prefix: str) -> bool:
-        node = OmegaConf.select(cfg, prefix)
-        if not OmegaConf.is_dict(node):
-            return False
-        depth = prefix.count(".") + 2
-        added_here = {".".join(k.split(".")[:depth]) for k in added}
-        return all(f"{prefix}.{name}" in added_here for name in node.keys())
+    def free_form(prefix: str) -> bool:
+        node = OmegaConf.select(base, prefix)
+        return prefix in open_mappings or (OmegaConf.is_dict(node) and len(node) == 0)
 
-    for key, override in added.items():
+    for key, override in added_keys(overrides, config_dir, adding).items():
         parts = key.split(".")
         ancestors = [".".join(parts[:depth]) for depth in range(1, len(parts))]
-        if not any(name in open_mappings or empty_without_additions(name) for name in ancestors):
-            parent = ancestors[-1] if ancestors else "the top level"
+        if not any(free_form(name) for name in ancestors):
+            parent = next((a for a in reversed(ancestors) if OmegaConf.select(base, a) is not None), "the top level")
             raise ValueError(f"{override}: the config has no key {key!r} ({parent} takes no new keys; a typo?)")
 
 

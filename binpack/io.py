@@ -59,7 +59,8 @@ def write_atomic(path: str | os.PathLike, content: Content) -> Path:
 
 def check_output_file(path: str | os.PathLike, label: str, inputs=()) -> Path:
     """``path`` as a file a CLI may write, checked before any work: a ``ValueError`` naming
-    ``label`` when it is a folder, lies under a file, or is one of the ``inputs`` it reads.
+    ``label`` when it is a folder, lies under a file, is one of the ``inputs`` it reads, or lies
+    where no file can be made (:func:`check_output_folder`'s test).
 
     >>> check_output_file("summary.json", "--out")
     PosixPath('summary.json')
@@ -71,11 +72,31 @@ def check_output_file(path: str | os.PathLike, label: str, inputs=()) -> Path:
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{label} {path} is a directory, not a file")
-    blocking = next((parent for parent in path.parents if parent.exists() and not parent.is_dir()), None)
-    if blocking is not None:
-        raise ValueError(f"{label} {path}: {blocking} is a file, not a folder")
     if path.exists() and any(path.resolve() == Path(source).resolve() for source in inputs):
         raise ValueError(f"{label} {path} is an input of this command; it would be overwritten")
+    check_output_folder(path.parent, label, shown=path)
+    return path
+
+
+def check_output_folder(path: str | os.PathLike, label: str, shown=None) -> Path:
+    """``path`` as a folder a command may write into, checked before any work: a ``ValueError``
+    naming ``label`` (and ``shown``, default ``path``) when it, or a folder above it, is a file, or
+    when its nearest existing folder takes no new file (tried with a temporary one, removed at once).
+
+    >>> check_output_folder("outputs/eval/rs-dbl", "eval.out")
+    PosixPath('outputs/eval/rs-dbl')
+    """
+    path = Path(path)
+    shown = path if shown is None else shown
+    blocking = next((p for p in (path, *path.parents) if p.exists() and not p.is_dir()), None)
+    if blocking is not None:
+        raise ValueError(f"{label} {shown}: {blocking} is a file, not a folder")
+    existing = next(p for p in (path, *path.parents) if p.exists())  # "." or "/" at the last
+    try:
+        with tempfile.TemporaryFile(dir=existing):
+            pass
+    except OSError as error:
+        raise ValueError(f"{label} {shown}: no file can be written in {existing} ({error.strerror or error})") from None
     return path
 
 

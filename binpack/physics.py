@@ -93,7 +93,7 @@ def _import_mujoco():
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError(
             "binpack.physics needs the MuJoCo simulator, which is not installed. "
-            "Install the 'physics' extra: pip install binpack[physics]  (or: pip install 'mujoco>=3.1')"
+            "Install the 'physics' extra: pip install 'binpack[physics]' (from a checkout: pip install -e '.[physics]')"
         ) from exc
     return mujoco
 

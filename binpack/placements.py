@@ -44,12 +44,15 @@ Example:
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Sequence
 
 import numpy as np
+
+log = logging.getLogger(__name__)
 
 Box = tuple[int, int, int, int, int, int]
 DEFAULT_CONTAINER: tuple[int, int, int] = (10, 10, 10)  # the benchmark's
@@ -269,6 +272,9 @@ def packing_container(jsonl_path: str | os.PathLike, given: Sequence[int] | None
     made in the summary's, and in a larger one, say, physics would let their boxes slide."""
     recorded = load_container(jsonl_path)
     if given is None:
+        if recorded is None:
+            log.warning("%s: no summary.json beside it names its container; assuming the benchmark's %s "
+                        "(give --container otherwise)", jsonl_path, " x ".join(map(str, DEFAULT_CONTAINER)))
         return recorded or DEFAULT_CONTAINER
     container = as_container(given)
     if recorded is not None and container != recorded:

@@ -580,12 +580,7 @@ def draw_steps(
     figure's suptitle; other ``kw`` go to :func:`draw_packing`."""
     boxes = validate_placements(placements)
     n = len(boxes)
-    steps = default_steps(n) if steps is None else [int(s) for s in steps]
-    if not steps:
-        raise ValueError("steps must not be empty")
-    for s in steps:
-        if not (1 <= s <= n or (n == 0 and s == 0)):
-            raise ValueError(f"step {s} out of range 1..{n}")
+    steps = check_steps(steps, n)
     cols = min(len(steps), 5) if cols is None else int(cols)
     if cols <= 0:
         raise ValueError("cols must be positive")
@@ -604,6 +599,18 @@ def draw_steps(
         ax.text2D(0.5, -0.01, f"({_panel_label(j)}) Step {s}", transform=ax.transAxes,
                   ha="center", va="top", fontsize=11)
     return fig
+
+
+def check_steps(steps: Sequence[int] | None, n: int) -> list[int]:
+    """The 1-based steps of a strip of a packing of ``n`` boxes (default: :func:`default_steps`);
+    a ``ValueError`` for an empty list or a step out of range."""
+    steps = default_steps(n) if steps is None else [int(s) for s in steps]
+    if not steps:
+        raise ValueError("steps must not be empty")
+    for s in steps:
+        if not (1 <= s <= n or (n == 0 and s == 0)):
+            raise ValueError(f"step {s} out of range 1..{n}")
+    return steps
 
 
 def render_steps(
@@ -1043,6 +1050,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 check_output_file(value, opt)  # before anything is written
         container = packing_container(args.jsonl, args.container)
         _, boxes = load_placements(args.jsonl, args.index, container)
+        if args.steps:
+            check_steps(args.step_list, len(boxes))  # before anything is written
         title = args.title
         written = [render(container, boxes, args.out, title=title)]
         if args.steps:

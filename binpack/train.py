@@ -33,6 +33,7 @@ push the new weights to the collector, log, validate, checkpoint.
 from __future__ import annotations
 
 import contextlib
+import importlib.util
 import json
 import logging
 import math
@@ -367,6 +368,10 @@ def check_run_options(cfg) -> None:
     device = OmegaConf.select(cfg, "device")
     if device is not None:
         require_device("device", device)
+    if OmegaConf.select(cfg, "collector.backend") == "ray" and importlib.util.find_spec("ray") is None:
+        from binpack.distributed import RAY_MISSING
+
+        raise ValueError(RAY_MISSING)
     agent = OmegaConf.select(cfg, "agent")
     if agent is not None and is_import_path(agent.get("name")) and agent.get("diffusion"):
         raise ValueError(f"agent.diffusion holds the diffusion agent's settings, which an agent of one's own "
@@ -620,10 +625,15 @@ def main() -> None:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig
 
-    from binpack.evaluate import CONFIG_DIR, _check_overrides, check_added_keys, work_in_launch_dir
+    from binpack.evaluate import (CONFIG_DIR, _check_overrides, check_added_keys, compose_without_additions,
+                                  work_in_launch_dir)
     from binpack.factory import finish_loggers
 
     with exit_on_bad_input("binpack.train"):
+        submitit = importlib.util.find_spec("hydra_plugins.hydra_submitit_launcher")
+        if "hydra/launcher=slurm" in sys.argv[1:] and submitit is None:
+            raise ValueError("hydra/launcher=slurm needs Hydra's submitit launcher: install the 'cluster' extra "
+                             "(pip install 'binpack[cluster]'; from a checkout: pip install -e '.[cluster]')")
         composed = _check_overrides(sys.argv[1:], "train")
         if composed is not None:
             check_run_options(composed)  # before Hydra makes the run folder
@@ -636,7 +646,8 @@ def main() -> None:
         # of a multirun one after another in this process, each must log into its own
         try:
             with exit_on_bad_input("binpack.train"):
-                check_added_keys(cfg, list(HydraConfig.get().overrides.task))  # a multirun's jobs too
+                overrides = list(HydraConfig.get().overrides.task)  # a multirun's jobs too
+                check_added_keys(cfg, overrides, compose_without_additions("train", overrides))
                 progress = train(cfg, run_dir)
         except BaseException:
             finish_loggers(exit_code=1)

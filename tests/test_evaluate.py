@@ -247,7 +247,7 @@ def test_summary_records_the_policy_options():
 
 
 def test_too_many_sequences_requested_fails():
-    with pytest.raises(ValueError, match=r"holds 2000 sequences, fewer than first_sequence \+ num_sequences = 0 \+ 2001"):
+    with pytest.raises(ValueError, match=r"holds 2000 sequences, fewer than the 2001 asked for \(eval.num_sequences\)"):
         evaluate("dbl", SETTING, CUT1, num_sequences=2001, progress=False)
 
 

@@ -383,6 +383,7 @@ def cli_inputs(tmp_path_factory):
     (folder / "eight.json").write_text(json.dumps({"container": [8, 8, 8], "sequences": [[[2, 2, 2]]]}))
     (folder / "unequal.json").write_text(json.dumps(UNEQUAL))
     (folder / "a_file").write_text("not a folder")
+    (folder / "three.json").write_text(json.dumps({"sequences": [[[2, 2, 2]]] * 3}))
     tiny_checkpoint(folder / "no-env.pt", env=None)
     tiny_checkpoint(folder / "empty.pt", actor={}, critic={})
     return folder
@@ -415,6 +416,12 @@ EVALUATE_BAD = [
     (["data.path={inputs}/huge.json"], "huge.json: sequence 0 item 1 has size [1e+30, 2.0, 2.0]"),
     (["data.path={inputs}/eight.json"], "eight.json: its sequences were written for the container [8, 8, 8]"),
     (["eval.out={inputs}/a_file"], "eval.out must name a folder"),
+    (["eval.out={inputs}/a_file/below"], "eval.out {inputs}/a_file/below: {inputs}/a_file is a file, not a folder"),
+    (["+env.support_param.com_min_fraction=0.5"], "+env.support_param.com_min_fraction=0.5: the config has no key "
+                                                   "'env.support_param.com_min_fraction' (env takes no new keys"),
+    (["+experiment=scale"], "+experiment=scale adds the config group experiment, whose settings this command"),
+    (["data.path={inputs}/three.json", "eval.num_sequences=4"],
+     "three.json holds 3 sequences, fewer than the 4 asked for (eval.num_sequences)"),
 ]
 
 
@@ -423,7 +430,7 @@ def test_every_bad_input_to_evaluate_is_one_line_and_status_2(tmp_path, cli_inpu
               "env.orientations=1", "eval.num_sequences=2", "eval.progress=false", "eval.latency_decisions=0"]
     lines = [common + [o.format(inputs=cli_inputs) for o in overrides] for overrides, _ in EVALUATE_BAD]
     for result, (_, message) in zip(run_cli("evaluate", lines, tmp_path), EVALUATE_BAD):
-        assert_one_line_error(result, "evaluate", message)
+        assert_one_line_error(result, "evaluate", message.format(inputs=cli_inputs))
     assert not (tmp_path / "out").exists()
     assert (cli_inputs / "a_file").read_text() == "not a folder"
 
@@ -437,24 +444,31 @@ COMPARE_BAD = [
     (["setting=nope"], "unknown setting 'nope'"),
     (["eval.latency_decisions=0"], "eval.latency_decisions must be an int >= 1"),
     (["eval.num_sequences=0"], "num_sequences must be an int >= 1"),
+    (["out=a_file/table"], "out a_file/table: a_file is a file, not a folder"),
+    (["+evl.num_sequences=3"], "+evl.num_sequences=3: the config has no key 'evl.num_sequences' (the top level"),
 ]
 
 
 def test_an_added_key_is_taken_only_where_a_mapping_is_open_to_new_keys():
-    cfg = OmegaConf.create({"env": {"orientations": 6, "item_options": {"sides": [2, 5]}},
+    base = OmegaConf.create({"env": {"orientations": 6, "item_options": {}}, "policy_options": {},
+                             "settings": {"paper": {}}})
+    cfg = OmegaConf.create({"env": {"orientations": 6, "item_options": {"sides": [2, 5]},
+                                    "support_param": {"com_min_fraction": 0.5}},
                             "policy_options": {"search": {"top_k": 3}}, "settings": {"paper": {}, "mine": {}},
                             "bogus": 1})
     taken = ["+policy_options.search.top_k=3", "+env.item_options.sides=[2,5]", "+experiment=scale",
              "+hydra.job.chdir=true", "++env.orientations=6", "env.orientations=6"]
-    harness.check_added_keys(cfg, taken)
-    harness.check_added_keys(cfg, ["+settings.mine={}"], open_mappings=("settings",))
+    harness.check_added_keys(cfg, taken, base)
+    harness.check_added_keys(cfg, ["+settings.mine={}"], base, open_mappings=("settings",))
     for override, parent in (("+settings.mine={}", "settings"), ("+env.orientations=6", "env"),
-                             ("+bogus=1", "the top level")):
+                             ("+bogus=1", "the top level"), ("+env.support_param.com_min_fraction=0.5", "env")):
         with pytest.raises(ValueError, match=re.escape(f"{override}: the config has no key "
                                                        f"'{override[1:].split('=')[0]}' ({parent} takes no new keys")):
-            harness.check_added_keys(cfg, [override])
+            harness.check_added_keys(cfg, [override], base)
     with pytest.raises(ValueError, match=re.escape("++bogus=1: the config has no key 'bogus'")):
-        harness.check_added_keys(cfg, ["++bogus=1"], adding=["++bogus=1"])  # a ++ that adds its key
+        harness.check_added_keys(cfg, ["++bogus=1"], base, adding=["++bogus=1"])  # a ++ that adds its key
+    with pytest.raises(ValueError, match=re.escape("+experiment=scale adds the config group experiment, whose settings")):
+        harness.check_added_keys(cfg, ["+experiment=scale"], base, groups=False)
 
 
 def test_a_forced_override_is_checked_only_where_it_adds_a_key():
@@ -469,6 +483,7 @@ def test_a_forced_override_is_checked_only_where_it_adds_a_key():
 def test_every_bad_input_to_compare_is_one_line_and_status_2(tmp_path):
     common = ["policies=[dbl]", "datasets=[cut1]", "eval.num_sequences=2", "eval.latency_decisions=2",
               f"runs_dir={tmp_path / 'runs'}", f"out={tmp_path / 'out'}"]
+    (tmp_path / "a_file").write_text("not a folder")
     for result, (_, message) in zip(run_cli("compare", [common + o for o, _ in COMPARE_BAD], tmp_path), COMPARE_BAD):
         assert_one_line_error(result, "compare", message)
     assert not (tmp_path / "out").exists()
@@ -484,7 +499,8 @@ def test_physics_without_mujoco_is_one_line_from_the_real_command(tmp_path):
     assert result.returncode == 2, result.stderr[-3000:]
     assert result.stderr.strip().splitlines() == [
         "binpack.evaluate: error: eval.physics is on, but binpack.physics needs the MuJoCo simulator, which is "
-        "not installed. Install the 'physics' extra: pip install binpack[physics] (or: pip install 'mujoco>=3.1')"
+        "not installed. Install the 'physics' extra: pip install 'binpack[physics]' (from a checkout: pip install -e "
+        "'.[physics]')"
     ]
     assert not (tmp_path / "out").exists()
 
@@ -617,3 +633,15 @@ def test_compare_evaluates_a_shipped_checkpoint_in_the_env_it_was_trained_in(tmp
     assert (tmp_path / "rs" / "checkpoints__zhao-rs.pt" / "summary.json").is_file()
     with pytest.raises(CheckpointError, match="built for orientations=1, but the env has orientations=2"):
         compare.run_comparison([checkpoint], ["rs"], {"orientations": 2, "support": "zhao"}, options, tmp_path)
+
+
+@pytest.mark.skipif(not Path("/proc/self").is_dir(), reason="needs Linux's /proc, where no file can be made")
+def test_an_output_where_no_file_can_be_made_is_refused_before_any_work(tmp_path):
+    from binpack.io import check_output_file, check_output_folder
+
+    with pytest.raises(ValueError, match=re.escape("out /proc/binpack-out: no file can be written in /proc")):
+        check_output_folder("/proc/binpack-out", "out")
+    with pytest.raises(ValueError, match=re.escape("--out /proc/binpack.json: no file can be written in /proc")):
+        check_output_file("/proc/binpack.json", "--out")
+    assert check_output_folder(tmp_path / "not" / "made", "out") == tmp_path / "not" / "made"
+    assert list(tmp_path.iterdir()) == []  # checked by a temporary file in tmp_path, made nothing

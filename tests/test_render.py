@@ -506,8 +506,23 @@ def test_cli_subprocess(tmp_path):
     assert res.returncode == 0, res.stderr
     _assert_png(tmp_path / "cli.png")
     assert not (tmp_path / "none.png").exists()
-    assert res.stderr.strip().splitlines() == [
+    assumed = f"{path}: no summary.json beside it names its container; assuming the benchmark's 10 x 10 x 10"
+    lines = res.stderr.strip().splitlines()
+    assert [line for line in lines if line.startswith(assumed)] == [lines[0], lines[2]]  # each run warns once
+    assert [line for line in lines if not line.startswith(assumed)] == [
         "rc 0",
         f"binpack.render: error: {path}: index 5 not found (2 records, indices 0..1)",
         "rc 2",
     ]
+
+
+def test_the_render_cli_checks_its_steps_before_writing_and_warns_of_an_assumed_container(tmp_path, caplog):
+    from binpack.render import main
+
+    lone = tmp_path / "lone.jsonl"
+    lone.write_text(json.dumps({"index": 0, "utilization": 0.008, "placements": [[0, 0, 0, 2, 2, 2]]}) + "\n")
+    with caplog.at_level("WARNING", logger="binpack.placements"):
+        assert main([str(lone), "--out", str(tmp_path / "a.png"), "--steps", str(tmp_path / "s.png"),
+                     "--step-list", "0"]) == 2
+    assert not (tmp_path / "a.png").exists() and not (tmp_path / "s.png").exists()
+    assert "no summary.json beside it names its container; assuming the benchmark's 10 x 10 x 10" in caplog.text

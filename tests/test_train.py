@@ -1208,3 +1208,15 @@ def test_train_all_refuses_a_run_reading_an_unfinished_runs_checkpoint(tmp_path)
     result = subprocess.run([sys.executable, "-c", script], cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert result.returncode == 1 and "child reads parent, which is not finished" in result.stderr, result.stderr[-2000:]
     assert not (tmp_path / "outputs" / "runs" / "child").exists()
+
+
+def test_the_ray_backend_without_ray_is_refused_in_one_line_before_the_run(monkeypatch):
+    import importlib.util
+
+    from binpack.train import check_run_options
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "ray" else real(name, *a))
+    with pytest.raises(ValueError, match=re.escape("collector.backend=ray needs Ray: install the 'distributed' extra")):
+        check_run_options(OmegaConf.create({"collector": {"backend": "ray"}}))
+    check_run_options(OmegaConf.create({"collector": {"backend": "local"}}))
