@@ -22,7 +22,7 @@ import json
 import logging
 from pathlib import Path
 
-from binpack.config import env_kwargs
+from binpack.config import ENV_KEYS, env_kwargs
 from binpack.evaluate import (
     CONFIG_DIR,
     OPEN_MAPPINGS,
@@ -83,7 +83,7 @@ def run_comparison(policies, datasets, setting: dict, eval_options: dict, runs_d
         preset.update(setting)
         for policy in policies:
             env_config = trained_env(env_kwargs(preset), policy, explicit=set(setting))
-            folder = runs_dir / dataset / policy.replace("/", "__")
+            folder = runs_dir / dataset / policy.replace("/", "__").replace(":", "-")
             summary_path = folder / "summary.json"
             summary = json.loads(summary_path.read_text()) if summary_path.exists() else None
             kept = same_run(summary, policy, test_file(preset), env_config, eval_options)
@@ -209,6 +209,9 @@ def main() -> None:
             if cfg.setting not in cfg.settings:
                 raise ValueError(f"unknown setting {cfg.setting!r}; expected one of {sorted(cfg.settings)}")
             setting = OmegaConf.to_container(cfg.settings[cfg.setting], resolve=True)
+            unknown = sorted(set(setting) - set(ENV_KEYS))
+            if unknown:
+                raise ValueError(f"settings.{cfg.setting} has keys {unknown} that no env reads; env keys: {list(ENV_KEYS)}")
             for name in ("policies", "datasets"):
                 if isinstance(cfg[name], str):
                     raise ValueError(f"{name} must be a list, e.g. {name}=[{cfg[name]}]")

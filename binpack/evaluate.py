@@ -115,7 +115,9 @@ def trained_env(env_config: dict, policy_spec: str, explicit: set[str] = frozens
             continue
         entries = {e.split(".")[1] for e in explicit if e.startswith(key + ".")}
         if entries and isinstance(trained[key], dict):
-            adopted[key] = {**trained[key], **{e: env_config[key][e] for e in entries}}
+            given = env_config.get(key) or {}  # an entry deleted on the command line (~key) is left out
+            adopted[key] = {k: v for k, v in trained[key].items() if k not in entries}
+            adopted[key].update({e: given[e] for e in entries if e in given})
         else:
             adopted[key] = trained[key]
     if "container" in adopted:

@@ -1040,6 +1040,8 @@ def _parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     try:
+        if args.step_list is not None and args.steps is None:
+            raise ValueError("--step-list chooses the panels of --steps: give --steps too")
         for opt, value, allowed in (("--out", args.out, STATIC_FORMATS + HTML_FORMATS),
                                     ("--steps", args.steps, STATIC_FORMATS),
                                     ("--html", args.html, HTML_FORMATS)):

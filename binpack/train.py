@@ -541,6 +541,11 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
     metrics: dict[str, float] = {}
     bar = tqdm(total=cfg.collector.total_frames, initial=progress["frames"], desc="frames", dynamic_ncols=True,
                disable=not cfg.progress_bar)
+    kept = {"frames": progress["frames"] if (run_dir / "checkpoint.pt").exists() else None}  # checkpoint.pt's
+
+    def checkpoint() -> None:
+        save(run_dir / "checkpoint.pt")
+        kept["frames"] = progress["frames"]
 
     def validation_point() -> None:
         nonlocal last_checkpoint
@@ -552,7 +557,7 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
             save(run_dir / "best.pt")
             # the checkpoint records the new best too: a resume must not let a worse validation
             # overwrite best.pt
-            save(run_dir / "checkpoint.pt")
+            checkpoint()
             last_checkpoint = (progress["updates"], time.perf_counter())
         log.info("frames %d: validation utilisation %.4f (best %.4f)", progress["frames"], score,
                  progress["best_validation"])
@@ -590,17 +595,19 @@ def collect_and_learn(cfg, run_dir, actor, loss, target_updater, optimizers, pro
                 updates_since = progress["updates"] - last_checkpoint[0]
                 minutes_since = (time.perf_counter() - last_checkpoint[1]) / 60
                 if updates_since >= cfg.checkpoint.every_updates or minutes_since >= cfg.checkpoint.every_minutes:
-                    save(run_dir / "checkpoint.pt")
+                    checkpoint()
                     last_checkpoint = (progress["updates"], time.perf_counter())
                 if stop.is_set():
                     break
         except (ValueError, FileNotFoundError, KeyError) as error:  # not bad input: the config was checked
+            where = (f"checkpoint.pt keeps the run at {kept['frames']} frames" if kept["frames"] is not None
+                     else "no checkpoint.pt was written before it")
             raise RuntimeError(f"training failed after {progress['frames']} frames ({type(error).__name__}: "
-                               f"{error}); checkpoint.pt is the last periodic one") from error
+                               f"{error}); {where}") from error
         finally:
             bar.close()
             collector.shutdown()
-        save(run_dir / "checkpoint.pt")
+        checkpoint()
     return "stopped" if stop.is_set() else "done"
 
 

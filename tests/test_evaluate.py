@@ -323,3 +323,6 @@ def test_a_checkpoint_policy_keeps_an_explicit_entry_of_a_nested_env_setting_and
     assert (got["support"], got["orientations"]) == ("com", 6)
     assert trained_env(env, checkpoint, explicit={"support_params"})["support_params"] == env["support_params"]
     assert trained_env(env, checkpoint)["support_params"]["com_min_fraction"] == 0.0
+    deleted = {**env, "support_params": {"zhao_thresholds": [0.9, 0.8, 0.4]}}  # ~env.support_params.com_min_fraction
+    got = trained_env(deleted, checkpoint, explicit={"support_params.com_min_fraction"})
+    assert got["support_params"] == {"zhao_thresholds": [0.95, 0.85, 0.5]}

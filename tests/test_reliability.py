@@ -446,6 +446,7 @@ COMPARE_BAD = [
     (["eval.num_sequences=0"], "num_sequences must be an int >= 1"),
     (["out=a_file/table"], "out a_file/table: a_file is a file, not a folder"),
     (["+evl.num_sequences=3"], "+evl.num_sequences=3: the config has no key 'evl.num_sequences' (the top level"),
+    (["+settings.paper.orientaton=2"], "settings.paper has keys ['orientaton'] that no env reads"),
 ]
 
 

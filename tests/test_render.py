@@ -525,4 +525,6 @@ def test_the_render_cli_checks_its_steps_before_writing_and_warns_of_an_assumed_
         assert main([str(lone), "--out", str(tmp_path / "a.png"), "--steps", str(tmp_path / "s.png"),
                      "--step-list", "0"]) == 2
     assert not (tmp_path / "a.png").exists() and not (tmp_path / "s.png").exists()
+    assert main([str(lone), "--out", str(tmp_path / "a.png"), "--step-list", "1"]) == 2  # panels of no --steps
+    assert not (tmp_path / "a.png").exists()
     assert "no summary.json beside it names its container; assuming the benchmark's 10 x 10 x 10" in caplog.text

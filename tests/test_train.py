@@ -199,7 +199,8 @@ def test_a_run_that_fails_keeps_its_last_periodic_checkpoint_and_shows_the_failu
         return out
 
     monkeypatch.setattr(train_module.SACLearner, "learn", failing_learn)
-    with pytest.raises(RuntimeError, match=r"training failed after 384 frames \(ValueError: an update went wrong\)"):
+    with pytest.raises(RuntimeError, match=r"training failed after 384 frames \(ValueError: an update went wrong\); "
+                                           r"checkpoint.pt keeps the run at 320 frames"):
         train_module.train(cfg, tmp_path)
     kept = load_checkpoint(tmp_path / "checkpoint.pt")  # its weights are finite, or it would not load
     assert kept["progress"]["frames"] == saved["frames"] == calls[4] == 320
