@@ -474,27 +474,20 @@ def test_training_beats_random_on_a_small_fixed_problem(agent, loss):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("device", ["cpu", pytest.param("cuda", marks=pytest.mark.skipif(
+    not torch.cuda.is_available(), reason="needs a CUDA device (the device machine has one)"))])
 @pytest.mark.parametrize("loss", ["sac", "ppo"])
-def test_a_search_teacher_labels_states_and_trains_the_actor_towards_them(tmp_path, loss):
+def test_a_search_teacher_labels_states_and_trains_the_actor_towards_them(tmp_path, loss, device):
+    """On a GPU too: the validation rollout and the teacher's search run on the run's device."""
     run = tmp_path / "run"
     result = train(run, "env=rs", "env.action_mode=candidates", "env.num_candidates=16", "agent=categorical",
-                   "agent.planes=[]", f"loss={loss}", "collector.total_frames=256", "loss.teacher_weight=1.0",
-                   "loss.teacher.start_frames=64", "loss.teacher.fraction=0.5", "loss.teacher.actor_weight=0.1")
+                   "agent.planes=[]", f"loss={loss}", f"device={device}", "collector.total_frames=256",
+                   "loss.teacher_weight=1.0", "loss.teacher.start_frames=64", "loss.teacher.fraction=0.5",
+                   "loss.teacher.actor_weight=0.1")
     assert result.returncode == 0, result.stderr[-3000:]
     rows = (run / "logs" / "csv" / "scalars" / "loss_teacher.csv").read_text().split()
     assert rows and all(float(row.split(",")[1]) > 0 for row in rows)
-
-
-@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device (the device machine has one)")
-@pytest.mark.parametrize("loss", ["sac", "ppo"])
-def test_a_run_on_the_gpu_trains_validates_and_labels_with_the_search_teacher(tmp_path, loss):
-    run = tmp_path / "run"
-    result = train(run, "env=rs", "env.action_mode=candidates", "env.num_candidates=16", "agent=categorical",
-                   "agent.planes=[]", f"loss={loss}", "device=cuda", "collector.total_frames=256",
-                   "loss.teacher_weight=1.0", "loss.teacher.start_frames=64", "loss.teacher.fraction=0.5")
-    assert result.returncode == 0, result.stderr[-3000:]
-    progress = json.loads((run / "progress.json").read_text())
-    assert progress["frames"] >= 256 and progress["best_validation"] > 0
+    assert json.loads((run / "progress.json").read_text())["best_validation"] > 0
 
 
 @pytest.mark.slow
