@@ -142,9 +142,10 @@ class SearchTeacher:
         self.cfg = cfg
         options = {k: v for k, v in cfg.loss.teacher.items() if k not in ("fraction", "start_frames", "policy")}
         if cfg.loss.teacher.policy:
-            self.search = policy_from_checkpoint(cfg.loss.teacher.policy, shape_env, search=options).to(cfg.device)
+            search = policy_from_checkpoint(cfg.loss.teacher.policy, shape_env, search=options)
         else:
-            self.search = CriticLookahead.from_env(shape_env, actor, critic, gamma=cfg.loss.gamma, **options).to(cfg.device)
+            search = CriticLookahead.from_env(shape_env, actor, critic, gamma=cfg.loss.gamma, **options)
+        self.search = search.to(cfg.device)  # its probe items are buffers made on the CPU
 
     def label(self, batch, frames: int):
         """``batch`` with ``teacher_action`` set (unchanged before ``start_frames``)."""
