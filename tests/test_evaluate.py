@@ -306,7 +306,7 @@ def test_a_terminated_evaluation_leaves_neither_results_nor_its_scratch_folder(t
         time.sleep(0.1)
     assert process.poll() is None, "the evaluation ended before it could be terminated"
     process.terminate()
-    assert process.wait(timeout=120) == 128 + signal.SIGTERM
+    assert process.wait(timeout=120) == 128 + signal.SIGTERM, process.stderr.read().decode()[-3000:]
     assert not (tmp_path / "out").exists()
     assert not any(scratch.iterdir()), "the scratch run folder is removed"
 
