@@ -28,9 +28,8 @@ from binpack.evaluate import (
     OPEN_MAPPINGS,
     UNKNOWN_POLICY,
     _check_overrides,
-    check_added_keys,
     check_eval_counts,
-    compose_without_additions,
+    check_job_overrides,
     evaluate,
     exit_on_bad_input,
     played_env_config,
@@ -190,7 +189,6 @@ def main() -> None:
     import sys
 
     import hydra
-    from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig, OmegaConf
 
     with exit_on_bad_input("binpack.compare"):
@@ -203,9 +201,7 @@ def main() -> None:
     def app(cfg: DictConfig) -> None:
         work_in_launch_dir()
         with exit_on_bad_input("binpack.compare"):
-            overrides = list(HydraConfig.get().overrides.task)  # a multirun's jobs too
-            check_added_keys(cfg, overrides, compose_without_additions("compare", overrides),
-                             open_mappings=OPEN_MAPPINGS["compare"], groups=False)
+            check_job_overrides(cfg, "compare", open_mappings=OPEN_MAPPINGS["compare"], groups=False)
             if cfg.setting not in cfg.settings:
                 raise ValueError(f"unknown setting {cfg.setting!r}; expected one of {sorted(cfg.settings)}")
             setting = OmegaConf.to_container(cfg.settings[cfg.setting], resolve=True)

@@ -425,8 +425,7 @@ def _hydra_main() -> None:
         run["hydra"] = HydraConfig.get()
         with exit_on_bad_input("binpack.evaluate"):
             data_path = cfg.data.path if cfg.data.path is not None else test_file(cfg.env, instead="data.path")
-            overrides = list(HydraConfig.get().overrides.task)  # a multirun's jobs too
-            check_added_keys(cfg, overrides, compose_without_additions("evaluate", overrides), groups=False)
+            check_job_overrides(cfg, "evaluate", groups=False)  # a multirun's jobs too
             generator_options = sorted(k for k in explicit if k.split(".")[0] == "item_options")
             if generator_options:
                 raise ValueError(f"env.{generator_options[0]} shapes generated items; it does not apply to the "
@@ -513,7 +512,8 @@ def _check_overrides(args: list[str], config_name: str):
             # ++key=value adds the key where the config has none: checked then like +key=value
             unforced = compose(config_name, overrides=[arg for arg in args if arg not in forced]) if forced else None
             adding = [arg for arg in forced if OmegaConf.select(unforced, _override_key(arg)) is None]
-            base = compose_without_additions(config_name, list(args), adding=adding)
+            adds = any(arg.startswith("+") for arg in args)
+            base = compose_without_additions(config_name, list(args), adding=adding) if adds else cfg
         check_added_keys(cfg, list(args), base, open_mappings=OPEN_MAPPINGS.get(config_name, ()), adding=adding,
                          groups=config_name == "train")
         return cfg
@@ -566,6 +566,17 @@ def compose_without_additions(config_name: str, overrides: list[str], config_dir
         return compose(config_name, overrides=kept)
     with initialize_config_dir(config_dir=str(config_dir), version_base="1.3"):
         return compose(config_name, overrides=kept)
+
+
+def check_job_overrides(cfg, config_name: str, open_mappings=(), groups: bool = True) -> None:
+    """:func:`check_added_keys` for the running Hydra job's own overrides (a multirun's jobs each
+    check theirs); composes the config without the additions only where some override adds."""
+    from hydra.core.hydra_config import HydraConfig
+
+    overrides = list(HydraConfig.get().overrides.task)
+    if any(override.startswith("+") for override in overrides):
+        check_added_keys(cfg, overrides, compose_without_additions(config_name, overrides),
+                         open_mappings=open_mappings, groups=groups)
 
 
 def check_added_keys(cfg, overrides: list[str], base, config_dir: Path = CONFIG_DIR, open_mappings=(), adding=(),

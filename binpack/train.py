@@ -633,8 +633,7 @@ def main() -> None:
     from hydra.core.hydra_config import HydraConfig
     from omegaconf import DictConfig
 
-    from binpack.evaluate import (CONFIG_DIR, _check_overrides, check_added_keys, compose_without_additions,
-                                  work_in_launch_dir)
+    from binpack.evaluate import CONFIG_DIR, _check_overrides, check_job_overrides, work_in_launch_dir
     from binpack.factory import finish_loggers
 
     with exit_on_bad_input("binpack.train"):
@@ -654,8 +653,7 @@ def main() -> None:
         # of a multirun one after another in this process, each must log into its own
         try:
             with exit_on_bad_input("binpack.train"):
-                overrides = list(HydraConfig.get().overrides.task)  # a multirun's jobs too
-                check_added_keys(cfg, overrides, compose_without_additions("train", overrides))
+                check_job_overrides(cfg, "train")  # a multirun's jobs too
                 progress = train(cfg, run_dir)
         except BaseException:
             finish_loggers(exit_code=1)
